@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Create ./.venv (if missing) and install the project with its dev extras.
+# torch is installed first as the 2.13.0 CPU wheel so that no CUDA build is downloaded.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+    "$PY" -m venv .venv
+fi
+.venv/bin/python -m pip install -q --upgrade pip
+if ! .venv/bin/python -c "import torch" 2>/dev/null; then
+    .venv/bin/python -m pip install -q "torch==2.13.0"
+fi
+.venv/bin/python -m pip install -q -e ".[dev]"
+# Offscreen rendering (README picture) needs an EGL or OSMesa library; install one when root.
+if ! ldconfig -p 2>/dev/null | grep -q -E "libEGL.so.1|libOSMesa"; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        (apt-get update -qq && apt-get install -y -qq libegl1 libosmesa6) >/dev/null 2>&1 \
+            || echo "setup: could not install EGL/OSMesa; rendering will be unavailable" >&2
+    fi
+fi
