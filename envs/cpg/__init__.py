@@ -1,0 +1,14 @@
+"""Matsuoka CPG network of the soft snake (paper Sec. III, eq. (1), Table I)."""
+
+from envs.cpg.decoder import decode_action
+from envs.cpg.network import MatsuokaNetwork, chain_coupling_matrix
+from envs.cpg.params import TABLE_I, MatsuokaParams, oscillation_violation
+
+__all__ = [
+    "TABLE_I",
+    "MatsuokaNetwork",
+    "MatsuokaParams",
+    "chain_coupling_matrix",
+    "decode_action",
+    "oscillation_violation",
+]

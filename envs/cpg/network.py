@@ -1,0 +1,214 @@
+"""Batched Matsuoka CPG network: paper eq. (1) integrated with fixed-step RK4 in numpy float64."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from envs.cpg.params import MatsuokaParams
+
+# Small asymmetric default initial activation of the extensors; breaks the e/f symmetry so that
+# the network leaves the (unstable) symmetric equilibrium and oscillates.
+_DEFAULT_X_EXTENSOR = 0.1
+
+
+def chain_coupling_matrix(params: MatsuokaParams) -> np.ndarray:
+    """Nearest-neighbour inhibition weights ``W[i, j]`` = weight of the inhibition from j into i.
+
+    ``W[i, i+1] = w_tail_to_head`` (tail-side neighbour into head-side one) and
+    ``W[i+1, i] = w_head_to_tail``; all other entries are zero. In eq. (1) this is ``w_ji``.
+    """
+    n = params.n_oscillators
+    w = np.zeros((n, n))
+    idx = np.arange(n - 1)
+    w[idx, idx + 1] = params.w_tail_to_head
+    w[idx + 1, idx] = params.w_head_to_tail
+    return w
+
+
+def _linear_operators(params: MatsuokaParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row-vector form of eq. (1) at K_f = 1: ``ds/dt = s @ P + z @ Q + u @ R``.
+
+    ``s = [x^e, x^f, y^e, y^f]`` (length 4n), ``z = [z^e, z^f] = max(0, [x^e, x^f])`` (2n),
+    ``u = [u^e, u^f]`` (2n). Dividing the result by K_f gives eq. (1).
+    """
+    n = params.n_oscillators
+    tr, ta = params.tau_r, params.tau_a
+    a, b = params.mutual_inhibition, params.self_inhibition
+    w = chain_coupling_matrix(params)
+    eye = np.eye(n)
+    xe, xf, ye, yf = (slice(k * n, (k + 1) * n) for k in range(4))
+    ze, zf = slice(0, n), slice(n, 2 * n)
+    # Column form d s = A_s s + A_z z + A_u u; transposed at the end for row vectors.
+    a_s = np.zeros((4 * n, 4 * n))
+    a_z = np.zeros((4 * n, 2 * n))
+    a_u = np.zeros((4 * n, 2 * n))
+    for x_blk, y_blk, z_own, z_other in ((xe, ye, ze, zf), (xf, yf, zf, ze)):
+        a_s[x_blk, x_blk] = -eye / tr
+        a_s[x_blk, y_blk] = -b * eye / tr
+        a_z[x_blk, z_other] = -a * eye / tr
+        if params.coupling_signal == "y":
+            a_s[x_blk, y_blk] -= w / tr
+        else:
+            a_z[x_blk, z_own] -= w / tr
+        a_u[x_blk, z_own] = eye / tr
+        a_s[y_blk, y_blk] = -eye / ta
+        a_z[y_blk, z_own] = eye / ta
+    return a_s.T.copy(), a_z.T.copy(), a_u.T.copy()
+
+
+class MatsuokaNetwork:
+    """Batch of B independent Matsuoka CPG networks (paper eq. (1)), numpy float64, RK4.
+
+    For each batch row and oscillator i, with q in {e, f} and q' the opposite neuron:
+
+        K_f tau_r dx_i^q/dt = -x_i^q - a z_i^q' - b y_i^q - sum_j w_ji c_j^q + u_i^q
+        K_f tau_a dy_i^q/dt = z_i^q - y_i^q,         z = max(0, x),
+        psi_i = A (z_i^e - z_i^f), clipped to [-1, 1]  (DESIGN.md §4),
+
+    where ``c = y`` (eq. (1) as printed) or ``c = z`` (``params.coupling_signal``) and ``w_ji`` is a
+    nearest-neighbour chain (:func:`chain_coupling_matrix`). K_f multiplies both time constants,
+    so it rescales time exactly: the period is proportional to K_f (not to sqrt(K_f) as paper
+    eq. (kf_property) states).
+
+    ``state`` has shape (B, 4, n) with rows x^e, x^f, y^e, y^f. Tonic inputs are (B, 2n) ordered
+    as paper eq. (bvec): ``[u_1^e, u_1^f, u_2^e, u_2^f, ...]``; K_f is (B,) or a scalar.
+    """
+
+    def __init__(self, params: MatsuokaParams, batch_size: int, dt: float = 0.005) -> None:
+        if not isinstance(params, MatsuokaParams):
+            raise ValueError(f"params must be a MatsuokaParams, got {type(params).__name__}.")
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int | np.integer):
+            raise ValueError(f"batch_size must be an int >= 1, got {batch_size!r}.")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}.")
+        if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}.")
+        self.params = params
+        self.batch_size = int(batch_size)
+        self.dt = float(dt)
+        self.n = params.n_oscillators
+        self._p, self._q, self._r = _linear_operators(params)
+        self.state = np.zeros((self.batch_size, 4, self.n))
+        self.reset()
+
+    def reset(
+        self,
+        index: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+        noise_scale: float = 0.05,
+    ) -> None:
+        """Reset rows ``index`` (all rows if None) to the default initial state.
+
+        Default: ``x^e = 0.1``, ``x^f = y^e = y^f = 0`` for every oscillator (deterministic,
+        asymmetric between extensor and flexor so that oscillation starts). With ``rng``, Gaussian
+        noise of standard deviation ``noise_scale`` is added to every state entry of the reset rows.
+        ``index`` may be integer row indices or a boolean mask of length B.
+        """
+        rows = self._rows(index)
+        fresh = np.zeros((self.batch_size, 4, self.n))[rows]
+        fresh[:, 0, :] = _DEFAULT_X_EXTENSOR
+        if rng is not None:
+            fresh = fresh + noise_scale * rng.standard_normal(fresh.shape)
+        self.state[rows] = fresh
+
+    def _rows(self, index: np.ndarray | None) -> np.ndarray | slice:
+        if index is None:
+            return slice(None)
+        idx = np.asarray(index)
+        if idx.dtype == bool:
+            if idx.shape != (self.batch_size,):
+                raise ValueError(
+                    f"boolean reset mask must have shape ({self.batch_size},), got {idx.shape}."
+                )
+            return idx
+        if not np.issubdtype(idx.dtype, np.integer):
+            raise ValueError(f"reset index must be integer rows or a boolean mask, got {idx.dtype}")
+        if idx.size and (idx.min() < -self.batch_size or idx.max() >= self.batch_size):
+            raise ValueError(
+                f"reset index {idx.tolist()} out of range for batch_size {self.batch_size}."
+            )
+        return idx
+
+    def derivative(self, state: np.ndarray, tonic: np.ndarray, kf: np.ndarray) -> np.ndarray:
+        """Right-hand side of eq. (1): d state/dt, shape (B, 4, n). Pure (does not touch ``state``).
+
+        ``state`` is (B, 4, n), ``tonic`` (B, 2n) in eq. (bvec) order, ``kf`` (B,) or scalar.
+        """
+        state = np.asarray(state, dtype=np.float64)
+        if state.ndim != 3 or state.shape[1:] != (4, self.n):
+            raise ValueError(f"state must have shape (B, 4, {self.n}), got {state.shape}.")
+        batch = state.shape[0]
+        u = self._check_tonic(tonic, batch)
+        inv_kf = 1.0 / self._check_kf(kf, batch)
+        s = state.reshape(batch, 4 * self.n)
+        return (self._rhs(s, u @ self._r) * inv_kf[:, None]).reshape(batch, 4, self.n)
+
+    def _rhs(self, s: np.ndarray, drive: np.ndarray) -> np.ndarray:
+        z = np.maximum(s[:, : 2 * self.n], 0.0)
+        return s @ self._p + z @ self._q + drive
+
+    def advance(self, tonic: np.ndarray, kf: np.ndarray | float, duration: float) -> np.ndarray:
+        """Integrate eq. (1) for ``duration`` seconds (an integer number of ``dt`` RK4 steps).
+
+        Tonic inputs and K_f are held constant over the interval. Returns psi, shape (B, n).
+        """
+        n_steps = self._n_steps(duration)
+        u = self._check_tonic(tonic, self.batch_size)
+        h = self.dt / self._check_kf(kf, self.batch_size)[:, None]
+        half = 0.5 * h
+        sixth = h / 6.0
+        drive = u @ self._r
+        s = self.state.reshape(self.batch_size, 4 * self.n)
+        rhs = self._rhs
+        for _ in range(n_steps):
+            k1 = rhs(s, drive)
+            k2 = rhs(s + half * k1, drive)
+            k3 = rhs(s + half * k2, drive)
+            k4 = rhs(s + h * k3, drive)
+            s = s + sixth * (k1 + 2.0 * (k2 + k3) + k4)
+        self.state = s.reshape(self.batch_size, 4, self.n)
+        return self.output()
+
+    def output(self) -> np.ndarray:
+        """psi = A (z^e - z^f) clipped to [-1, 1] (eq. (1), DESIGN.md §4), shape (B, n)."""
+        return np.clip(self.raw_output(), -1.0, 1.0)
+
+    def raw_output(self) -> np.ndarray:
+        """Unclipped psi = A (z^e - z^f) (eq. (1)), shape (B, n)."""
+        z = np.maximum(self.state[:, :2, :], 0.0)
+        return self.params.amplitude * (z[:, 0, :] - z[:, 1, :])
+
+    def _n_steps(self, duration: float) -> int:
+        steps = round(duration / self.dt) if math.isfinite(duration) else -1
+        if steps < 1 or abs(steps * self.dt - duration) > 1e-9 * max(1.0, abs(duration)):
+            raise ValueError(
+                f"duration must be a positive integer multiple of dt={self.dt}, got {duration}; "
+                "choose a control interval that is a whole number of CPG steps."
+            )
+        return steps
+
+    def _check_tonic(self, tonic: np.ndarray, batch: int) -> np.ndarray:
+        """Validate (B, 2n) tonic inputs and return them as ``[u^e, u^f]`` blocks, shape (B, 2n)."""
+        u = np.asarray(tonic, dtype=np.float64)
+        if u.shape != (batch, 2 * self.n):
+            raise ValueError(
+                f"tonic must have shape ({batch}, {2 * self.n}) ordered [u1e, u1f, u2e, u2f, ...], "
+                f"got {u.shape}."
+            )
+        if not np.all(np.isfinite(u) & (u >= 0.0)):
+            raise ValueError(
+                f"tonic inputs must be finite and >= 0 (Matsuoka tonic inputs are excitatory), got "
+                f"min {np.nanmin(u)}; map actions through decode_action first."
+            )
+        return np.concatenate((u[:, 0::2], u[:, 1::2]), axis=1)
+
+    @staticmethod
+    def _check_kf(kf: np.ndarray | float, batch: int) -> np.ndarray:
+        k = np.asarray(kf, dtype=np.float64)
+        if k.shape not in ((), (batch,)):
+            raise ValueError(f"kf must be a scalar or have shape ({batch},), got {k.shape}.")
+        if not np.all(np.isfinite(k) & (k > 0.0)):
+            raise ValueError(f"kf (frequency ratio K_f) must be finite and > 0, got {k}.")
+        return np.broadcast_to(k, (batch,))
