@@ -1,0 +1,246 @@
+"""Goal tracking with changing goals for a batch of planar robots (paper Sec. II and V).
+
+Per robot and control step the task measures (paper Sec. II, Fig. coordinate):
+
+- ``rho_g``: distance from the head ``h`` to the goal ``g``;
+- ``v_g = v . (g - h) / rho_g``: the robot's planar velocity projected on the goal direction;
+- ``theta_g``: signed angle from the velocity direction to the goal direction, in ``(-pi, pi]``
+  (the head direction stands in for the velocity direction while the robot is nearly still);
+- ``d rho_g / dt`` and ``d theta_g / dt`` by finite differences over the control interval
+  (zero on the first step after a new goal).
+
+The reward (paper Sec. V-B) is
+
+    R(v_g, theta_g) = c_v |v_g| + c_g cos(theta_g) sum_{k=0}^{i} (1 / r_k) I(l_g < r_k),
+
+with ``i`` the current curriculum level and ``l_g = rho_g``.
+
+A *task* is one goal. It ends when the head comes within ``r_i`` of the goal (success), when the
+robot starves (its speed stays below ``starve_speed`` for ``starve_time`` seconds) or misses the
+goal (``v_g < 0`` for more than ``miss_steps`` control steps) — both failures, as in the paper —
+or after ``max_task_time`` seconds (a failure too). Every ended task is recorded in the shared
+curriculum window and a new goal is sampled at the (possibly new) level from the robot's current
+pose: the body keeps moving, only the goal changes. The paper's "episodes" are these tasks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from envs.tasks.curriculum import Curriculum, CurriculumTracker, sample_goals
+
+TASK_OUTCOMES = ("reached", "starved", "missed", "timed_out")
+
+
+@dataclass(frozen=True)
+class GoalTrackingConfig:
+    """Reward weights and failure criteria (paper Sec. V-B and VI).
+
+    Attributes:
+        reward_velocity: ``c_v``.
+        reward_goal: ``c_g``.
+        starve_speed: speed (m/s) below which the robot counts as not moving.
+        starve_time: seconds below ``starve_speed`` that end a task (paper: 60 ms).
+        miss_steps: a task fails once ``v_g < 0`` for more than this many control steps (paper: 30).
+        max_task_time: seconds after which an unfinished task fails.
+        still_speed: below this speed (m/s) the head direction replaces the velocity direction
+            in ``theta_g``.
+    """
+
+    reward_velocity: float = 1.0
+    reward_goal: float = 1.0
+    starve_speed: float = 0.005
+    starve_time: float = 0.06
+    miss_steps: int = 30
+    max_task_time: float = 60.0
+    still_speed: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("reward_velocity", "reward_goal", "starve_speed", "still_speed"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("starve_time", "max_task_time"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0 s, got {getattr(self, name)}")
+        if self.miss_steps < 1:
+            raise ValueError(f"miss_steps must be >= 1, got {self.miss_steps}")
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Map angles to ``(-pi, pi]``."""
+    return np.pi - np.mod(np.pi - angle, 2 * np.pi)
+
+
+def goal_reward(
+    v_g: np.ndarray,
+    theta_g: np.ndarray,
+    distance: np.ndarray,
+    radii: np.ndarray,
+    level: int,
+    reward_velocity: float,
+    reward_goal: float,
+) -> np.ndarray:
+    """Paper Sec. V-B: ``c_v |v_g| + c_g cos(theta_g) sum_{k<=i} I(l_g < r_k) / r_k``."""
+    r = np.asarray(radii[: level + 1], dtype=float)
+    inside = np.asarray(distance, dtype=float)[..., None] < r
+    bonus = (inside / r).sum(axis=-1)
+    return reward_velocity * np.abs(v_g) + reward_goal * np.cos(theta_g) * bonus
+
+
+class GoalTracking:
+    """Batched goal-tracking task: goals, task outcomes, reward and goal-relative observations.
+
+    The body model is not known here: each step takes the head position, the robot's planar
+    velocity and the head direction of every robot, so the same task drives the dm_control,
+    TorchRL and Gymnasium faces of any planar robot.
+
+    Args:
+        curriculum: the level table.
+        config: reward weights and failure criteria.
+        batch_size: number of robots ``B``.
+        control_dt: seconds per control step.
+        seed: seed of the goal sampler.
+    """
+
+    def __init__(
+        self,
+        curriculum: Curriculum,
+        config: GoalTrackingConfig,
+        batch_size: int,
+        control_dt: float,
+        seed: int | None = None,
+    ) -> None:
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if control_dt <= 0:
+            raise ValueError(f"control_dt must be > 0 s, got {control_dt}")
+        self.config = config
+        self.batch_size = batch_size
+        self.control_dt = control_dt
+        self.tracker = CurriculumTracker(curriculum)
+        self.rng = np.random.default_rng(seed)
+        self._starve_limit = int(np.ceil(config.starve_time / control_dt - 1e-9))
+        self._timeout_limit = int(np.ceil(config.max_task_time / control_dt - 1e-9))
+        self.goal = np.zeros((batch_size, 2))
+        self._prev_distance = np.zeros(batch_size)
+        self._prev_theta = np.zeros(batch_size)
+        self._fresh = np.ones(batch_size, dtype=bool)
+        self._slow_steps = np.zeros(batch_size, dtype=np.int64)
+        self._away_steps = np.zeros(batch_size, dtype=np.int64)
+        self._task_steps = np.zeros(batch_size, dtype=np.int64)
+        self.counts = dict.fromkeys(TASK_OUTCOMES, 0)
+
+    @property
+    def level(self) -> int:
+        return self.tracker.level
+
+    def new_goals(self, index: np.ndarray, head_position: np.ndarray, heading: np.ndarray) -> None:
+        """Start a new task for robots ``index`` from their current pose."""
+        index = np.asarray(index, dtype=np.int64)
+        if index.size == 0:
+            return
+        self.goal[index] = sample_goals(
+            self.rng, head_position[index], heading[index], self.tracker.current
+        )
+        self._fresh[index] = True
+        self._slow_steps[index] = 0
+        self._away_steps[index] = 0
+        self._task_steps[index] = 0
+
+    def measure(
+        self, head_position: np.ndarray, velocity: np.ndarray, heading: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Goal-relative quantities for every robot (no state change)."""
+        to_goal = self.goal - head_position
+        distance = np.linalg.norm(to_goal, axis=1)
+        goal_dir = to_goal / np.maximum(distance, 1e-9)[:, None]
+        speed = np.linalg.norm(velocity, axis=1)
+        v_g = np.einsum("bi,bi->b", velocity, goal_dir)
+        motion_angle = np.where(
+            speed > self.config.still_speed, np.arctan2(velocity[:, 1], velocity[:, 0]), heading
+        )
+        theta_g = wrap_angle(np.arctan2(goal_dir[:, 1], goal_dir[:, 0]) - motion_angle)
+        return {"distance": distance, "v_g": v_g, "theta_g": theta_g, "speed": speed}
+
+    def step(
+        self, head_position: np.ndarray, velocity: np.ndarray, heading: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Advance every robot's task by one control step.
+
+        Returns a dict with ``reward`` and the observation parts ``rho_g``, ``rho_g_dot``,
+        ``theta_g``, ``theta_g_dot`` (measured against the goal in force during the step, before
+        any resampling), boolean ``reached``, ``starved``, ``missed``, ``timed_out``, and
+        ``task_done`` (any of them).
+        """
+        m = self.measure(head_position, velocity, heading)
+        dt = self.control_dt
+        rho_dot = np.where(self._fresh, 0.0, (m["distance"] - self._prev_distance) / dt)
+        theta_dot = np.where(self._fresh, 0.0, wrap_angle(m["theta_g"] - self._prev_theta) / dt)
+        level = self.tracker.level
+        reward = goal_reward(
+            m["v_g"],
+            m["theta_g"],
+            m["distance"],
+            self.tracker.curriculum.radii,
+            level,
+            self.config.reward_velocity,
+            self.config.reward_goal,
+        )
+        self._task_steps += 1
+        self._slow_steps = np.where(m["speed"] < self.config.starve_speed, self._slow_steps + 1, 0)
+        self._away_steps = np.where(m["v_g"] < 0, self._away_steps + 1, 0)
+        reached = m["distance"] < self.tracker.current.goal_radius
+        starved = ~reached & (self._slow_steps >= self._starve_limit)
+        missed = ~reached & ~starved & (self._away_steps > self.config.miss_steps)
+        timed_out = ~reached & ~starved & ~missed & (self._task_steps >= self._timeout_limit)
+        task_done = reached | starved | missed | timed_out
+        for name, flags in zip(TASK_OUTCOMES, (reached, starved, missed, timed_out), strict=True):
+            self.counts[name] += int(flags.sum())
+
+        self._prev_distance = m["distance"]
+        self._prev_theta = m["theta_g"]
+        self._fresh[:] = False
+        ended = np.flatnonzero(task_done)
+        self.tracker.record(reached[ended])
+        self.new_goals(ended, head_position, heading)
+        return {
+            "reward": reward,
+            "rho_g": m["distance"],
+            "rho_g_dot": rho_dot,
+            "theta_g": m["theta_g"],
+            "theta_g_dot": theta_dot,
+            "v_g": m["v_g"],
+            "reached": reached,
+            "starved": starved,
+            "missed": missed,
+            "timed_out": timed_out,
+            "task_done": task_done,
+        }
+
+    def metrics(self) -> dict[str, float]:
+        """Scalar task statistics for loggers (``task_*`` names)."""
+        total = sum(self.counts.values())
+        out = {
+            "task_level": float(self.tracker.level),
+            "task_success_rate_window": self.tracker.success_rate,
+            "task_count": float(total),
+            "task_passed_final": float(self.tracker.passed_final),
+        }
+        out.update({f"task_{name}": float(n) for name, n in self.counts.items()})
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "tracker": self.tracker.state_dict(),
+            "counts": dict(self.counts),
+            "rng": self.rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.tracker.load_state_dict(state["tracker"])
+        self.counts = {name: int(state["counts"].get(name, 0)) for name in TASK_OUTCOMES}
+        self.rng.bit_generator.state = state["rng"]

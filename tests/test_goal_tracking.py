@@ -1,0 +1,124 @@
+"""Goal-tracking task: curriculum ordering, goal sampling, reward (paper Sec. V), failures."""
+
+import numpy as np
+import pytest
+
+from envs.tasks.curriculum import Curriculum, CurriculumLevel, CurriculumTracker, sample_goals
+from envs.tasks.goal_tracking import GoalTracking, GoalTrackingConfig, goal_reward, wrap_angle
+
+
+def _levels():
+    return Curriculum.from_config(
+        [
+            dict(
+                goal_radius=0.4,
+                fan_angle_deg=30,
+                distance_low=0.5,
+                distance_high=1.0,
+                success_rate=0.5,
+            ),
+            dict(
+                goal_radius=0.2,
+                fan_angle_deg=90,
+                distance_low=0.8,
+                distance_high=1.2,
+                success_rate=0.5,
+            ),
+        ],
+        window=4,
+    )
+
+
+def test_reward_matches_hand_computation():
+    radii = np.array([0.5, 0.25, 0.1])
+    # At level 2, 0.2 m from the goal: inside r_0 and r_1, not r_2 -> bonus 1/0.5 + 1/0.25 = 6.
+    r = goal_reward(np.array([-0.1]), np.array([np.pi / 3]), np.array([0.2]), radii, 2, 2.0, 3.0)
+    assert r == pytest.approx(2.0 * 0.1 + 3.0 * 0.5 * 6.0)
+    # Level 0 only counts r_0 even when closer than r_1.
+    r0 = goal_reward(np.array([0.0]), np.array([0.0]), np.array([0.2]), radii, 0, 2.0, 3.0)
+    assert r0 == pytest.approx(3.0 * 2.0)
+    far = goal_reward(np.array([0.3]), np.array([0.0]), np.array([0.6]), radii, 2, 2.0, 3.0)
+    assert far == pytest.approx(0.6)
+
+
+def test_curriculum_ordering_is_enforced():
+    good = dict(
+        goal_radius=0.4, fan_angle=0.5, distance_low=0.5, distance_high=1.0, success_rate=0.9
+    )
+    bad = dict(good, goal_radius=0.5)  # radius grows: harder level must shrink it
+    with pytest.raises(ValueError, match="goal_radius must shrink"):
+        Curriculum((CurriculumLevel(**good), CurriculumLevel(**bad)))
+    with pytest.raises(ValueError, match="success_rate"):
+        CurriculumLevel(**dict(good, success_rate=1.5))
+    with pytest.raises(ValueError, match="malformed"):
+        Curriculum.from_config([dict(goal_radius=0.4)])
+
+
+def test_goals_uniform_in_fan():
+    level = CurriculumLevel(0.2, np.deg2rad(60), 1.0, 2.0, 0.9)
+    rng = np.random.default_rng(0)
+    n = 20000
+    head = np.tile([[1.0, -2.0]], (n, 1))
+    heading = np.full(n, np.pi / 2)
+    goals = sample_goals(rng, head, heading, level)
+    rel = goals - head
+    rho = np.linalg.norm(rel, axis=1)
+    phi = wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - np.pi / 2)
+    assert rho.min() >= 1.0 and rho.max() <= 2.0
+    assert np.abs(phi).max() <= np.deg2rad(30) + 1e-12
+    # Area-uniform: P(rho < r) = (r^2 - 1) / (4 - 1); the radius median is sqrt(2.5).
+    assert np.median(rho) == pytest.approx(np.sqrt(2.5), abs=0.01)
+    assert np.mean(phi) == pytest.approx(0.0, abs=0.01)
+
+
+def test_tracker_levels_up_on_full_window_and_round_trips():
+    tracker = CurriculumTracker(_levels())
+    assert not tracker.record([True, False, True])  # window of 4 not yet full
+    assert tracker.record([False])  # 2/4 = 0.5 >= sigma_0
+    assert tracker.level == 1 and tracker.success_rate == 0.0
+    tracker.record([True, True])
+    state = tracker.state_dict()
+    other = CurriculumTracker(_levels())
+    other.load_state_dict(state)
+    assert other.level == 1 and other.success_rate == 1.0
+    tracker.record([True, True])
+    assert tracker.passed_final and tracker.level == 1
+    with pytest.raises(ValueError, match="does not exist"):
+        other.load_state_dict(dict(state, level=7))
+
+
+def _task(**cfg):
+    config = GoalTrackingConfig(**cfg)
+    task = GoalTracking(_levels(), config, batch_size=2, control_dt=0.05, seed=0)
+    task.goal[:] = [[1.0, 0.0], [0.0, 1.0]]
+    return task
+
+
+def test_observation_parts_and_reached():
+    task = _task()
+    head = np.array([[0.0, 0.0], [0.0, 0.0]])
+    vel = np.array([[0.1, 0.0], [0.1, 0.0]])  # robot 1 moves sideways to its goal
+    out = task.step(head, vel, np.zeros(2))
+    np.testing.assert_allclose(out["rho_g"], [1.0, 1.0])
+    np.testing.assert_allclose(out["v_g"], [0.1, 0.0], atol=1e-12)
+    np.testing.assert_allclose(out["theta_g"], [0.0, np.pi / 2], atol=1e-12)
+    np.testing.assert_allclose(out["rho_g_dot"], 0.0)  # first step of a task
+    out = task.step(head + [[0.005, 0.0], [0.0, 0.0]], vel, np.zeros(2))
+    assert out["rho_g_dot"][0] == pytest.approx(-0.1)
+    out = task.step(np.array([[0.7, 0.0], [0.0, 0.0]]), vel, np.zeros(2))
+    assert out["reached"].tolist() == [True, False]
+    assert out["reward"][0] == pytest.approx(0.1 + 1 / 0.4)
+    assert task.counts["reached"] == 1
+    assert not np.allclose(task.goal[0], [1.0, 0.0])  # a new goal was drawn
+
+
+def test_missing_and_starving_fail_the_task():
+    task = _task(miss_steps=3, starve_time=0.1)
+    head = np.zeros((2, 2))
+    away = np.array([[-0.1, 0.0], [0.0, 0.0]])  # robot 0 moves away, robot 1 stands still
+    flags = [task.step(head, away, np.zeros(2)) for _ in range(4)]
+    # 0.1 s = 2 steps still; a new task starts and starves again 2 steps later.
+    assert [f["starved"][1] for f in flags] == [False, True, False, True]
+    assert [f["missed"][0] for f in flags] == [False, False, False, True]
+    assert task.counts["missed"] == 1 and task.counts["starved"] >= 1
+    assert task.tracker.success_rate == 0.0
