@@ -103,7 +103,7 @@ def test_observation_parts_and_reached():
     np.testing.assert_allclose(out["v_g"], [0.1, 0.0], atol=1e-12)
     np.testing.assert_allclose(out["theta_g"], [0.0, np.pi / 2], atol=1e-12)
     np.testing.assert_allclose(out["rho_g_dot"], 0.0)  # first step of a task
-    out = task.step(head + [[0.005, 0.0], [0.0, 0.0]], vel, np.zeros(2))
+    out = task.step(head + np.array([[0.005, 0.0], [0.0, 0.0]]), vel, np.zeros(2))
     assert out["rho_g_dot"][0] == pytest.approx(-0.1)
     out = task.step(np.array([[0.7, 0.0], [0.0, 0.0]]), vel, np.zeros(2))
     assert out["reached"].tolist() == [True, False]
