@@ -1,0 +1,34 @@
+"""optionrl: option-critic algorithms (PPOC, option-critic) for TorchRL.
+
+Never imports ``envs``: environments plug in through TorchRL specs and transforms.
+"""
+
+from optionrl import keys
+from optionrl.modules import (
+    EpsilonGreedyOptionPolicy,
+    IntraOptionPolicy,
+    OptionAgent,
+    OptionExecutor,
+    OptionFeature,
+    OptionValueCritic,
+    PolicyOverOptions,
+    TerminationHead,
+    build_option_agent,
+    freeze,
+)
+from optionrl.transforms import make_option_transforms
+
+__all__ = [
+    "EpsilonGreedyOptionPolicy",
+    "IntraOptionPolicy",
+    "OptionAgent",
+    "OptionExecutor",
+    "OptionFeature",
+    "OptionValueCritic",
+    "PolicyOverOptions",
+    "TerminationHead",
+    "build_option_agent",
+    "freeze",
+    "keys",
+    "make_option_transforms",
+]

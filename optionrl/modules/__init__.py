@@ -1,0 +1,34 @@
+"""Option-critic modules: networks, intra-option policy, termination, policies over options,
+option-value critic, option executor and the agent factory."""
+
+from optionrl.modules.agent import PART_NAMES, OptionAgent, build_option_agent, freeze
+from optionrl.modules.critic import OptionValueCritic
+from optionrl.modules.executor import OptionExecutor
+from optionrl.modules.feature import OptionFeature
+from optionrl.modules.intra_option import IntraOptionPolicy
+from optionrl.modules.networks import (
+    ObservationMLP,
+    OptionConditionedMLP,
+    OptionEncoding,
+    check_option_index,
+)
+from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
+from optionrl.modules.termination import TerminationHead
+
+__all__ = [
+    "PART_NAMES",
+    "EpsilonGreedyOptionPolicy",
+    "IntraOptionPolicy",
+    "ObservationMLP",
+    "OptionAgent",
+    "OptionConditionedMLP",
+    "OptionEncoding",
+    "OptionExecutor",
+    "OptionFeature",
+    "OptionValueCritic",
+    "PolicyOverOptions",
+    "TerminationHead",
+    "build_option_agent",
+    "check_option_index",
+    "freeze",
+]

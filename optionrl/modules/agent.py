@@ -1,0 +1,167 @@
+"""OptionAgent: the four option-critic parts plus the executor, built in one call.
+
+Parts (names used by ``parameters_of`` / ``set_trainable`` and the stage schedule):
+``"intra_option_policy"`` pi(a|s,w), ``"termination"`` beta(s,w), ``"option_policy"``
+pi_Omega(w|s), ``"critic"`` Q_Omega(s,.). Defaults follow the paper (Sec. IV-C, VI): 2x128 tanh
+MLPs, one shared intra-option and one shared termination network taking the option as input.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from typing import Literal
+
+import torch
+from torch import nn
+from torchrl.data import Bounded, Categorical, Composite, OneHot, TensorSpec, Unbounded
+
+from optionrl import keys
+from optionrl.modules.critic import OptionValueCritic
+from optionrl.modules.executor import OptionExecutor
+from optionrl.modules.intra_option import Distribution, IntraOptionPolicy
+from optionrl.modules.networks import ObservationMLP, OptionConditionedMLP, Parameterisation
+from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
+from optionrl.modules.termination import TerminationHead
+
+PART_NAMES: tuple[str, ...] = ("intra_option_policy", "termination", "option_policy", "critic")
+
+
+def freeze(module: nn.Module, trainable: bool = False) -> nn.Module:
+    """Set ``requires_grad = trainable`` on every parameter of ``module`` (default: freeze)."""
+    for param in module.parameters():
+        param.requires_grad_(trainable)
+    return module
+
+
+class OptionAgent(nn.Module):
+    """Holds ``policy``, ``termination``, ``option_policy``, ``critic`` and ``executor``."""
+
+    def __init__(
+        self,
+        policy: IntraOptionPolicy,
+        termination: TerminationHead,
+        option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy,
+        critic: OptionValueCritic,
+        executor: OptionExecutor | None = None,
+    ):
+        super().__init__()
+        self.policy = policy
+        self.termination = termination
+        self.option_policy = option_policy
+        self.critic = critic
+        self.executor = executor or OptionExecutor(policy, termination, option_policy, critic)
+        self.n_options = policy.n_options
+
+    def part(self, name: str) -> nn.Module:
+        """The module of a part by name (see ``PART_NAMES``)."""
+        if name not in PART_NAMES:
+            raise ValueError(f"unknown agent part {name!r}; expected one of {PART_NAMES}")
+        return self.policy if name == "intra_option_policy" else getattr(self, name)
+
+    def parameters_of(self, name: str) -> Iterator[nn.Parameter]:
+        return self.part(name).parameters()
+
+    def set_trainable(self, name: str, trainable: bool) -> None:
+        freeze(self.part(name), trainable)
+
+
+def _observation_dim(observation: int | TensorSpec, observation_keys: Sequence[str]) -> int:
+    if isinstance(observation, int):
+        if observation < 1:
+            raise ValueError(f"obs_dim must be a positive int, got {observation}")
+        return observation
+    if isinstance(observation, Composite):
+        missing = [k for k in observation_keys if k not in observation.keys(True)]
+        if missing:
+            raise ValueError(
+                f"observation keys {missing} not in the observation spec "
+                f"(keys: {list(observation.keys(True, True))})"
+            )
+        return sum(int(observation[k].shape[-1]) for k in observation_keys)
+    return int(observation.shape[-1])
+
+
+def _action_layout(action_spec: TensorSpec) -> tuple[Distribution | None, int, object, object]:
+    """(forced distribution or None, network width, low, high) from a TorchRL action spec."""
+    if isinstance(action_spec, Categorical):
+        return "categorical", int(action_spec.space.n), None, None
+    if isinstance(action_spec, OneHot):
+        raise ValueError("OneHot action specs are not supported; use a Categorical spec")
+    if isinstance(action_spec, Bounded | Unbounded):
+        width = 2 * int(action_spec.shape[-1])
+        low = getattr(action_spec.space, "low", -1.0)
+        high = getattr(action_spec.space, "high", 1.0)
+        return None, width, low, high
+    raise ValueError(f"unsupported action spec {type(action_spec).__name__}")
+
+
+def build_option_agent(
+    observation: int | TensorSpec,
+    action_spec: TensorSpec,
+    n_options: int,
+    *,
+    hidden: Sequence[int] = (128, 128),
+    parameterisation: Parameterisation = "shared",
+    option_features: Sequence[float] | torch.Tensor | None = None,
+    observation_keys: Sequence[str] = (keys.OBSERVATION,),
+    distribution: Distribution = "tanh_normal",
+    option_policy: Literal["softmax", "epsilon_greedy"] = "softmax",
+    epsilon: float = 0.05,
+    activation: type[nn.Module] = nn.Tanh,
+) -> OptionAgent:
+    """Build every option-critic part for an environment.
+
+    Args:
+        observation: observation width, or an observation spec (a ``Composite`` is read at
+            ``observation_keys``, whose last dims are concatenated).
+        action_spec: ``Bounded``/``Unbounded`` (Gaussian policy) or ``Categorical`` (discrete).
+        n_options: number of options K.
+        option_features: a [K] or [K, d] table fed to the shared networks instead of a one-hot
+            code (the paper feeds K_f).
+        distribution: for continuous actions, ``"tanh_normal"`` (squashed into the spec bounds)
+            or ``"normal"`` (the environment clips).
+        option_policy: ``"softmax"`` (PPOC) or ``"epsilon_greedy"`` over Q_Omega (option-critic).
+    """
+    if n_options < 1:
+        raise ValueError(f"n_options must be >= 1, got {n_options}")
+    obs_dim = _observation_dim(observation, observation_keys)
+    forced, width, low, high = _action_layout(action_spec)
+    if forced is not None:
+        distribution = forced
+    elif distribution == "categorical":
+        raise ValueError("distribution='categorical' needs a Categorical action spec")
+
+    def conditioned(out_dim: int) -> OptionConditionedMLP:
+        return OptionConditionedMLP(
+            obs_dim,
+            n_options,
+            out_dim,
+            hidden=hidden,
+            parameterisation=parameterisation,
+            option_features=option_features,
+            activation=activation,
+        )
+
+    policy_kwargs = {} if low is None else {"action_low": low, "action_high": high}
+    policy = IntraOptionPolicy(
+        conditioned(width), distribution=distribution, in_keys=observation_keys, **policy_kwargs
+    )
+    termination = TerminationHead(conditioned(1), in_keys=observation_keys)
+    critic = OptionValueCritic(
+        ObservationMLP(obs_dim, n_options, hidden=hidden, activation=activation),
+        n_options,
+        in_keys=observation_keys,
+    )
+    if option_policy == "softmax":
+        over_options = PolicyOverOptions(
+            ObservationMLP(obs_dim, n_options, hidden=hidden, activation=activation),
+            n_options,
+            in_keys=observation_keys,
+        )
+    elif option_policy == "epsilon_greedy":
+        over_options = EpsilonGreedyOptionPolicy(n_options, epsilon)
+    else:
+        raise ValueError(
+            f"option_policy must be 'softmax' or 'epsilon_greedy', got {option_policy!r}"
+        )
+    return OptionAgent(policy, termination, over_options, critic)

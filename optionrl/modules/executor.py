@@ -1,0 +1,163 @@
+"""OptionExecutor: the call-and-return option execution used as the acting policy.
+
+For every environment in the batch at step t (Bacon et al. 2017, Alg. 1; paper Sec. VI):
+
+    beta_t = beta(s_t, w_{t-1})                      (0 if termination is disabled)
+    b_t    ~ Bernoulli(beta_t), b_t = False where is_init
+    w_t    ~ pi_Omega(. | s_t) where is_init or b_t, else w_t = w_{t-1}
+    a_t    ~ pi(. | s_t, w_t)
+
+It writes ``option``, ``termination``, ``termination_prob``, ``option_log_prob``
+(log pi_Omega(w_t | s_t)), ``option_values`` (if it has a critic), the action keys of the
+intra-option policy, and ``("next", prev_option) = w_t`` so ``step_mdp`` carries the option
+forward like a recurrent state.
+
+Deterministic mode (``set_exploration_type(ExplorationType.DETERMINISTIC)``, also TorchRL's
+default outside collectors): b_t = [beta_t > 0.5], w_t = argmax pi_Omega, a_t = mode of pi.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import InteractionType, TensorDictModuleBase, interaction_type
+
+from optionrl import keys
+from optionrl.modules.critic import OptionValueCritic
+from optionrl.modules.intra_option import IntraOptionPolicy
+from optionrl.modules.networks import check_option_index
+from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
+from optionrl.modules.termination import TerminationHead
+
+_DETERMINISTIC = (InteractionType.DETERMINISTIC, InteractionType.MODE, InteractionType.MEAN)
+
+
+def is_deterministic() -> bool:
+    """True unless RANDOM exploration is set (TorchRL's default for actors is DETERMINISTIC)."""
+    current = interaction_type()
+    return current is None or current in _DETERMINISTIC
+
+
+class OptionExecutor(TensorDictModuleBase):
+    """Acting policy over options; see the module docstring for the per-step equations.
+
+    Attributes:
+        fixed_option: if not None, w_t is always this option (pi_Omega is not sampled and
+            ``option_log_prob`` is 0, since the behaviour choice is deterministic).
+        termination_enabled: if False, beta is treated as 0: the option never terminates.
+    """
+
+    def __init__(
+        self,
+        policy: IntraOptionPolicy,
+        termination: TerminationHead,
+        option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy,
+        critic: OptionValueCritic | None = None,
+        *,
+        prev_option_key: str = keys.PREV_OPTION,
+        option_key: str = keys.OPTION,
+        is_init_key: str = keys.IS_INIT,
+        termination_key: str = keys.TERMINATION,
+        termination_prob_key: str = keys.TERMINATION_PROB,
+        option_log_prob_key: str = keys.OPTION_LOG_PROB,
+        option_values_key: str = keys.OPTION_VALUES,
+    ):
+        super().__init__()
+        n_options = policy.n_options
+        for name, module in (("termination", termination), ("option_policy", option_policy)):
+            if module.n_options != n_options:
+                raise ValueError(
+                    f"{name} has n_options={module.n_options}, the intra-option policy has "
+                    f"{n_options}; all option modules must agree"
+                )
+        if isinstance(option_policy, EpsilonGreedyOptionPolicy) and critic is None:
+            raise ValueError("an epsilon-greedy policy over options needs the critic")
+        if policy.option_key != option_key:
+            raise ValueError(
+                f"the intra-option policy reads {policy.option_key!r} but the executor writes "
+                f"the option to {option_key!r}"
+            )
+        self.policy = policy
+        self.termination = termination
+        self.option_policy = option_policy
+        self.critic = critic
+        self.n_options = n_options
+        self.prev_option_key = prev_option_key
+        self.option_key = option_key
+        self.is_init_key = is_init_key
+        self.termination_key = termination_key
+        self.termination_prob_key = termination_prob_key
+        self.option_log_prob_key = option_log_prob_key
+        self.option_values_key = option_values_key
+        self._fixed_option: int | None = None
+        self.termination_enabled = True
+        obs_keys = [*termination.observation_keys, *getattr(option_policy, "observation_keys", [])]
+        obs_keys += [k for k in policy.in_keys if k != option_key]
+        if critic is not None:
+            obs_keys += critic.observation_keys
+        self.in_keys = list(dict.fromkeys([*obs_keys, prev_option_key, is_init_key]))
+        self.out_keys = [
+            option_key,
+            termination_key,
+            termination_prob_key,
+            option_log_prob_key,
+            *([option_values_key] if critic is not None else []),
+            *policy.out_keys,
+            ("next", prev_option_key),
+        ]
+
+    @property
+    def fixed_option(self) -> int | None:
+        return self._fixed_option
+
+    @fixed_option.setter
+    def fixed_option(self, value: int | None) -> None:
+        if value is not None and not (isinstance(value, int) and 0 <= value < self.n_options):
+            raise ValueError(
+                f"fixed_option must be None or an int in [0, {self.n_options - 1}], got {value!r}"
+            )
+        self._fixed_option = value
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        prev = tensordict.get(self.prev_option_key, None)
+        is_init = tensordict.get(self.is_init_key, None)
+        if prev is None or is_init is None:
+            raise KeyError(
+                f"OptionExecutor needs {self.prev_option_key!r} and {self.is_init_key!r} in the "
+                "input; append optionrl.make_option_transforms(n_options) to the environment"
+            )
+        is_init = is_init.reshape(prev.shape)
+        check_option_index(torch.where(is_init, 0, prev), self.n_options)
+        deterministic = is_deterministic()
+
+        q = None
+        if self.critic is not None:
+            q = self.critic.values([tensordict.get(k) for k in self.critic.observation_keys])
+            tensordict.set(self.option_values_key, q)
+
+        obs = [tensordict.get(k) for k in self.termination.observation_keys]
+        if self.termination_enabled:
+            beta = self.termination.prob(obs, torch.where(is_init, 0, prev))
+        else:
+            beta = torch.zeros(prev.shape, dtype=torch.get_default_dtype(), device=prev.device)
+        terminate = (beta > 0.5) if deterministic else torch.bernoulli(beta).bool()
+        terminate = terminate & ~is_init
+
+        if self._fixed_option is not None:
+            option = torch.full_like(prev, self._fixed_option)
+            option_log_prob = torch.zeros_like(beta)
+        else:
+            option_keys = getattr(self.option_policy, "observation_keys", [])
+            option_obs = [tensordict.get(k) for k in option_keys]
+            dist = self.option_policy.dist(option_obs, q)
+            drawn = dist.mode if deterministic else dist.sample()
+            option = torch.where(is_init | terminate, drawn, prev)
+            option_log_prob = dist.log_prob(option)
+
+        tensordict.set(self.termination_prob_key, beta)
+        tensordict.set(self.termination_key, terminate)
+        tensordict.set(self.option_key, option)
+        tensordict.set(self.option_log_prob_key, option_log_prob)
+        tensordict = self.policy(tensordict)
+        tensordict.set(("next", self.prev_option_key), option)
+        return tensordict
