@@ -1,0 +1,72 @@
+"""CPG actuation: action + K_f -> CPG -> chamber pressure commands (paper Sec. III, eq. (decoder)).
+
+Data flow of one control step (DESIGN.md §3): u^e = sigmoid(a), u^f = 1 - u^e (eq. (decoder)) ->
+the Matsuoka network integrates eq. (1) over the control interval -> psi in [-1, 1] -> chamber
+pressure commands lambda * psi on one chamber per link (paper Sec. III).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs.cpg import MatsuokaNetwork, MatsuokaParams, decode_action
+from envs.snake.config import SnakeConfig
+
+
+def chamber_commands(psi: np.ndarray, max_pressure: float | np.ndarray) -> np.ndarray:
+    """Pressure commands (..., 2n) ordered [extensor1, flexor1, extensor2, ...] from psi (..., n).
+
+    Paper Sec. III: psi_i > 0 inflates the extensor to lambda * psi_i with the flexor at 0, and
+    psi_i < 0 inflates the flexor to lambda * |psi_i| with the extensor at 0, so at most one
+    chamber per link is commanded at any time. ``max_pressure`` (lambda) is a scalar or (..., 1).
+    """
+    psi = np.asarray(psi, dtype=np.float64)
+    out = np.empty((*psi.shape[:-1], 2 * psi.shape[-1]))
+    np.maximum(psi, 0.0, out=out[..., 0::2])
+    np.maximum(-psi, 0.0, out=out[..., 1::2])
+    out *= max_pressure
+    return out
+
+
+class CpgDrive:
+    """Batched CPG actuation for B snakes: (action (B, n), K_f (B,)) -> pressure commands (B, 2n).
+
+    ``kf`` is checked against ``[config.kf_min, config.kf_max]``; the CPG is integrated with
+    ``config.cpg_dt`` steps over ``config.control_timestep`` and its final psi is held (zero-order
+    hold) as the pressure command during the next control interval.
+    """
+
+    def __init__(self, config: SnakeConfig, batch_size: int, params: MatsuokaParams | None = None):
+        self.config = config
+        self.params = params or MatsuokaParams(n_oscillators=config.n_links)
+        if self.params.n_oscillators != config.n_links:
+            raise ValueError(
+                f"CPG has {self.params.n_oscillators} oscillators but the snake has "
+                f"{config.n_links} links; build MatsuokaParams(n_oscillators={config.n_links})."
+            )
+        self.network = MatsuokaNetwork(self.params, batch_size=batch_size, dt=config.cpg_dt)
+        self.psi = np.zeros((batch_size, config.n_links))
+
+    def reset(self, index: np.ndarray | None = None, rng: np.random.Generator | None = None):
+        """Reset the CPG state of rows ``index`` (all if None); their psi becomes the new output."""
+        self.network.reset(index=index, rng=rng)
+        rows = slice(None) if index is None else index
+        self.psi[rows] = self.network.output()[rows]
+
+    def advance(self, action: np.ndarray, kf: np.ndarray) -> np.ndarray:
+        """Decode ``action`` (eq. (decoder)), integrate eq. (1) for one control step; return psi."""
+        action = np.asarray(action, dtype=np.float64)
+        kf = np.asarray(kf, dtype=np.float64)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be finite, got {action}.")
+        if np.any(kf < self.config.kf_min - 1e-9) or np.any(kf > self.config.kf_max + 1e-9):
+            raise ValueError(
+                f"kf must lie in [{self.config.kf_min}, {self.config.kf_max}], got {kf}; "
+                "clip K_f to the configured range."
+            )
+        return self.advance_tonic(decode_action(action), kf)
+
+    def advance_tonic(self, tonic: np.ndarray, kf: np.ndarray) -> np.ndarray:
+        """Integrate eq. (1) for one control step with raw tonic inputs (B, 2n); return psi."""
+        self.psi = self.network.advance(tonic, kf, self.config.control_timestep)
+        return self.psi

@@ -1,0 +1,160 @@
+"""Physical and timing parameters of the soft snake (paper Sec. II-III, Table II; DESIGN.md §5).
+
+Every number that shapes the MuJoCo model or the actuation lives here, so a domain-randomised
+snake is just another :class:`SnakeConfig`. Calibration of the defaults is recorded in
+``tests/test_snake_calibration.py`` (see the comments on each field).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+WHEEL_MODELS = ("free", "ratchet")
+
+# Table II ranges (domain randomisation table of the paper), checked in __post_init__.
+TABLE_II = {
+    "ground_friction": (0.1, 1.5),
+    "wheel_friction": (0.05, 0.10),
+    "module_mass": (0.035, 0.075),
+    "tail_mass": (0.065, 0.085),
+    "head_mass": (0.075, 0.125),
+    "max_pressure": (5.0, 12.0),
+}
+
+
+@dataclass(frozen=True)
+class SnakeConfig:
+    """Soft snake with ``n_links`` pneumatic links between rigid wheeled modules.
+
+    Geometry (metres, kilograms): head, ``n_links`` soft links of midline length ``link_length``
+    (each ``segments_per_link`` yaw-hinge segments), ``n_links - 1`` rigid modules between the
+    links, and a tail. Each rigid module (head and tail included) carries two passive sphere
+    wheels on hinges whose axles are perpendicular to the body axis.
+
+    Link mechanics are given per link and spread over its segments: a link of bending stiffness
+    ``bend_stiffness`` (N m/rad) built from k segments in series uses k * bend_stiffness per
+    hinge, so a torque tau bends the whole link by delta = tau / bend_stiffness whatever k is
+    (same for ``bend_damping``, N m s/rad).
+
+    Actuation (paper Sec. III): chamber pressure command p = lambda * |psi| on the extensor
+    (psi > 0) or flexor (psi < 0), lambda = ``max_pressure`` (psi units, Table II 5-12); the
+    pressure follows the command with first-order lag ``pressure_lag`` (s, MuJoCo
+    ``filterexact``; inflation and deflation share the same time constant, i.e. asymmetric
+    inflation/deflation is NOT modelled); bending torque = ``torque_per_psi`` * pressure.
+
+    Friction (DESIGN.md §5): ``ground_friction`` (Table II 0.1-1.5) is the sliding friction of
+    every wheel-ground contact (the floor has contact priority, so MuJoCo uses the floor's value
+    rather than the max of the pair); it is what resists sideways sliding, since a wheel rolls
+    along the body axis on its hinge. ``wheel_friction`` (Table II 0.05-0.10) is the wheels'
+    rolling-resistance coefficient C_rr: each wheel hinge gets Coulomb friction loss
+    C_rr * N * r_wheel with N the wheel's static share of the snake's weight.
+
+    ``wheel_model``: ``"free"`` wheels roll both ways; ``"ratchet"`` wheels roll forward only
+    (an actuator with zero gain, bias -``ratchet_damping`` * qvel and a one-sided force range
+    resists backward rolling; no force when rolling forward).
+    """
+
+    n_links: int = 4
+    segments_per_link: int = 4
+    link_length: float = 0.10
+    link_radius: float = 0.018
+    link_mass: float = 0.04
+    module_length: float = 0.045
+    module_radius: float = 0.022
+    module_mass: float = 0.055
+    head_mass: float = 0.10
+    tail_mass: float = 0.075
+    wheel_radius: float = 0.015
+    wheel_mass: float = 0.004
+    wheel_track: float = 0.032
+    # Calibrated together (sweeps of the batched simulator, constant tonic inputs 1, K_f grid
+    # 0.45-1.05): torque_per_psi in {0.01..0.04}, bend_stiffness in {0.03..0.08}, pressure_lag in
+    # {0.1, 0.15, 0.2}. These values give 0.13 m/s at K_f = 1 and 0.067 m/s at K_f = 0.45 with a
+    # peak link bend of about 1 rad; weaker torque or stiffer links crawl (< 0.05 m/s), stronger
+    # torque over-bends (> 2 rad) and the speed stops rising with K_f.
+    bend_stiffness: float = 0.05
+    bend_damping: float = 0.002
+    pressure_lag: float = 0.15
+    max_pressure: float = 8.0
+    torque_per_psi: float = 0.02
+    ground_friction: float = 0.8
+    wheel_friction: float = 0.07
+    # Ratchet wheels: head-first travel under the CPG's head-to-tail wave for every Table II
+    # ground friction probed (0.1, 0.8, 1.5); free wheels also go head-first at K_f = 1 but crawl
+    # (< 0.01 m/s at K_f = 0.45, ~0 with tonic 0.5), so the ratchet reading of the paper's
+    # "one direction wheels" is the default.
+    wheel_model: str = "ratchet"
+    ratchet_damping: float = 0.01
+    ratchet_max_torque: float = 1.0
+    timestep: float = 0.002
+    control_timestep: float = 0.05
+    cpg_dt: float = 0.005
+    kf_min: float = 0.45
+    kf_max: float = 1.05
+
+    def __post_init__(self) -> None:
+        for name in ("n_links", "segments_per_link"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"{name} must be an int, got {value!r}.")
+        if self.n_links < 2:
+            raise ValueError(f"n_links must be >= 2, got {self.n_links}.")
+        if self.segments_per_link < 1:
+            raise ValueError(f"segments_per_link must be >= 1, got {self.segments_per_link}.")
+        positive = (
+            "link_length link_radius link_mass module_length module_radius module_mass head_mass "
+            "tail_mass wheel_radius wheel_mass wheel_track bend_stiffness pressure_lag "
+            "max_pressure torque_per_psi ground_friction timestep control_timestep cpg_dt "
+            "kf_min kf_max ratchet_damping ratchet_max_torque"
+        ).split()
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}.")
+        for name in ("bend_damping", "wheel_friction"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}.")
+        if self.wheel_model not in WHEEL_MODELS:
+            raise ValueError(
+                f"wheel_model must be one of {WHEEL_MODELS}, got {self.wheel_model!r}."
+            )
+        if self.kf_min > self.kf_max:
+            raise ValueError(f"kf_min ({self.kf_min}) must be <= kf_max ({self.kf_max}).")
+        for fine, coarse in (("timestep", "control_timestep"), ("cpg_dt", "control_timestep")):
+            ratio = getattr(self, coarse) / getattr(self, fine)
+            if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+                raise ValueError(
+                    f"control_timestep ({self.control_timestep}) must be a whole multiple of "
+                    f"{fine} ({getattr(self, fine)}); got ratio {ratio}."
+                )
+
+    @property
+    def n_substeps(self) -> int:
+        """Physics steps per control step."""
+        return round(self.control_timestep / self.timestep)
+
+    @property
+    def n_modules(self) -> int:
+        """Rigid wheeled modules: head, n_links - 1 connectors, tail."""
+        return self.n_links + 1
+
+    @property
+    def total_mass(self) -> float:
+        """Mass of the whole snake including wheels (kg)."""
+        return (
+            self.head_mass
+            + self.tail_mass
+            + (self.n_links - 1) * self.module_mass
+            + self.n_links * self.link_mass
+            + 2 * self.n_modules * self.wheel_mass
+        )
+
+    def outside_table_ii(self) -> list[str]:
+        """Names of parameters outside the paper's Table II ranges (empty if all inside)."""
+        return [
+            f"{name}={getattr(self, name)} not in [{lo}, {hi}]"
+            for name, (lo, hi) in TABLE_II.items()
+            if not lo <= getattr(self, name) <= hi
+        ]
