@@ -1,7 +1,7 @@
 """Matsuoka CPG network of the soft snake (paper Sec. III, eq. (1), Table I)."""
 
 from envs.cpg.decoder import decode_action
-from envs.cpg.network import MatsuokaNetwork, chain_coupling_matrix
+from envs.cpg.network import MatsuokaNetwork, chain_coupling_matrix, eq1_matrix
 from envs.cpg.params import TABLE_I, MatsuokaParams, oscillation_violation
 
 __all__ = [
@@ -10,5 +10,6 @@ __all__ = [
     "MatsuokaParams",
     "chain_coupling_matrix",
     "decode_action",
+    "eq1_matrix",
     "oscillation_violation",
 ]

@@ -27,35 +27,29 @@ def chain_coupling_matrix(params: MatsuokaParams) -> np.ndarray:
     return w
 
 
-def _linear_operators(params: MatsuokaParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Row-vector form of eq. (1) at K_f = 1: ``ds/dt = s @ P + z @ Q + u @ R``.
+def eq1_matrix(params: MatsuokaParams) -> np.ndarray:
+    """Eq. (1) at K_f = 1 as one linear map: ``ds/dt = M @ [s; z; u]``, M of shape (4n, 8n).
 
-    ``s = [x^e, x^f, y^e, y^f]`` (length 4n), ``z = [z^e, z^f] = max(0, [x^e, x^f])`` (2n),
-    ``u = [u^e, u^f]`` (2n). Dividing the result by K_f gives eq. (1).
+    Column vectors: ``s = [x^e; x^f; y^e; y^f]`` (4n), ``z = [z^e; z^f] = max(0, [x^e; x^f])``
+    (2n), ``u = [u^e; u^f]`` (2n). Dividing by K_f gives eq. (1) for any frequency ratio.
     """
     n = params.n_oscillators
     tr, ta = params.tau_r, params.tau_a
     a, b = params.mutual_inhibition, params.self_inhibition
     w = chain_coupling_matrix(params)
     eye = np.eye(n)
-    xe, xf, ye, yf = (slice(k * n, (k + 1) * n) for k in range(4))
-    ze, zf = slice(0, n), slice(n, 2 * n)
-    # Column form d s = A_s s + A_z z + A_u u; transposed at the end for row vectors.
-    a_s = np.zeros((4 * n, 4 * n))
-    a_z = np.zeros((4 * n, 2 * n))
-    a_u = np.zeros((4 * n, 2 * n))
-    for x_blk, y_blk, z_own, z_other in ((xe, ye, ze, zf), (xf, yf, zf, ze)):
-        a_s[x_blk, x_blk] = -eye / tr
-        a_s[x_blk, y_blk] = -b * eye / tr
-        a_z[x_blk, z_other] = -a * eye / tr
-        if params.coupling_signal == "y":
-            a_s[x_blk, y_blk] -= w / tr
-        else:
-            a_z[x_blk, z_own] -= w / tr
-        a_u[x_blk, z_own] = eye / tr
-        a_s[y_blk, y_blk] = -eye / ta
-        a_z[y_blk, z_own] = eye / ta
-    return a_s.T.copy(), a_z.T.copy(), a_u.T.copy()
+    m = np.zeros((4 * n, 8 * n))
+    xe, xf, ye, yf, ze, zf, ue, uf = (slice(k * n, (k + 1) * n) for k in range(8))
+    for x_q, y_q, z_q, z_other, u_q in ((xe, ye, ze, zf, ue), (xf, yf, zf, ze, uf)):
+        coupled = y_q if params.coupling_signal == "y" else z_q
+        m[x_q, x_q] = -eye / tr
+        m[x_q, y_q] = -b * eye / tr
+        m[x_q, z_other] = -a * eye / tr
+        m[x_q, coupled] -= w / tr
+        m[x_q, u_q] = eye / tr
+        m[y_q, y_q] = -eye / ta
+        m[y_q, z_q] = eye / ta
+    return m
 
 
 class MatsuokaNetwork:
@@ -89,7 +83,8 @@ class MatsuokaNetwork:
         self.batch_size = int(batch_size)
         self.dt = float(dt)
         self.n = params.n_oscillators
-        self._p, self._q, self._r = _linear_operators(params)
+        self._m = eq1_matrix(params)
+        self._scaled: tuple[float, np.ndarray, np.ndarray] | None = None
         self.state = np.zeros((self.batch_size, 4, self.n))
         self.reset()
 
@@ -140,35 +135,68 @@ class MatsuokaNetwork:
         if state.ndim != 3 or state.shape[1:] != (4, self.n):
             raise ValueError(f"state must have shape (B, 4, {self.n}), got {state.shape}.")
         batch = state.shape[0]
-        u = self._check_tonic(tonic, batch)
-        inv_kf = 1.0 / self._check_kf(kf, batch)
-        s = state.reshape(batch, 4 * self.n)
-        return (self._rhs(s, u @ self._r) * inv_kf[:, None]).reshape(batch, 4, self.n)
+        buf = self._augmented(state, self._check_tonic(tonic, batch))
+        ds = (self._m @ buf) / self._check_kf(kf, batch)
+        return ds.T.reshape(batch, 4, self.n)
 
-    def _rhs(self, s: np.ndarray, drive: np.ndarray) -> np.ndarray:
-        z = np.maximum(s[:, : 2 * self.n], 0.0)
-        return s @ self._p + z @ self._q + drive
+    def _augmented(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Column buffer ``[s; z; u]`` of shape (8n, B) with ``z = max(0, x)`` filled in."""
+        n = self.n
+        buf = np.empty((8 * n, state.shape[0]))
+        buf[: 4 * n] = state.reshape(state.shape[0], 4 * n).T
+        np.maximum(buf[: 2 * n], 0.0, out=buf[4 * n : 6 * n])
+        buf[6 * n :] = u.T
+        return buf
+
+    def _step_matrices(self, kf: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(h/2) M`` and ``h M`` for ``h = dt / kf``, cached for the last K_f value."""
+        if self._scaled is None or self._scaled[0] != kf:
+            h = self.dt / kf
+            self._scaled = (kf, 0.5 * h * self._m, h * self._m)
+        return self._scaled[1], self._scaled[2]
 
     def advance(self, tonic: np.ndarray, kf: np.ndarray | float, duration: float) -> np.ndarray:
         """Integrate eq. (1) for ``duration`` seconds (an integer number of ``dt`` RK4 steps).
 
         Tonic inputs and K_f are held constant over the interval. Returns psi, shape (B, n).
+        Classical RK4 with step ``h = dt / K_f`` in eq. (1)'s K_f = 1 time, written with
+        ``g_1 = (h/2) f(s)``, ``g_2 = (h/2) f(s + g_1)``, ``g_3 = h f(s + g_2)``,
+        ``g_4 = (h/2) f(s + g_3)``: ``s <- s + (g_1 + 2 g_2 + g_3 + g_4) / 3``.
         """
-        n_steps = self._n_steps(duration)
-        u = self._check_tonic(tonic, self.batch_size)
-        h = self.dt / self._check_kf(kf, self.batch_size)[:, None]
-        half = 0.5 * h
-        sixth = h / 6.0
-        drive = u @ self._r
-        s = self.state.reshape(self.batch_size, 4 * self.n)
-        rhs = self._rhs
+        n_steps = self.steps_for(duration)
+        kf_rows = self._check_kf(kf, self.batch_size)
+        n = self.n
+        buf = self._augmented(self.state, self._check_tonic(tonic, self.batch_size))
+        kf0 = float(kf_rows[0])
+        half_m, full_m = self._step_matrices(kf0)
+        # Rows with a different K_f get their step rescaled after each product (h_b = h kf0/kf_b).
+        ratio = None if np.all(kf_rows == kf0) else kf0 / kf_rows
+        s = buf[: 4 * n].copy()
+        x_stage, z_stage, stage = buf[: 2 * n], buf[4 * n : 6 * n], buf[: 4 * n]
+
+        def f(mat: np.ndarray) -> np.ndarray:
+            np.maximum(x_stage, 0.0, out=z_stage)
+            g = mat @ buf
+            if ratio is not None:
+                g *= ratio
+            return g
+
         for _ in range(n_steps):
-            k1 = rhs(s, drive)
-            k2 = rhs(s + half * k1, drive)
-            k3 = rhs(s + half * k2, drive)
-            k4 = rhs(s + h * k3, drive)
-            s = s + sixth * (k1 + 2.0 * (k2 + k3) + k4)
-        self.state = s.reshape(self.batch_size, 4, self.n)
+            g1 = f(half_m)
+            np.add(s, g1, out=stage)
+            g2 = f(half_m)
+            np.add(s, g2, out=stage)
+            g3 = f(full_m)
+            np.add(s, g3, out=stage)
+            g4 = f(half_m)
+            g2 *= 2.0
+            g1 += g2
+            g1 += g3
+            g1 += g4
+            g1 *= 1.0 / 3.0
+            s += g1
+            stage[...] = s
+        self.state = s.T.reshape(self.batch_size, 4, n).copy()
         return self.output()
 
     def output(self) -> np.ndarray:
@@ -180,7 +208,7 @@ class MatsuokaNetwork:
         z = np.maximum(self.state[:, :2, :], 0.0)
         return self.params.amplitude * (z[:, 0, :] - z[:, 1, :])
 
-    def _n_steps(self, duration: float) -> int:
+    def steps_for(self, duration: float) -> int:
         steps = round(duration / self.dt) if math.isfinite(duration) else -1
         if steps < 1 or abs(steps * self.dt - duration) > 1e-9 * max(1.0, abs(duration)):
             raise ValueError(
