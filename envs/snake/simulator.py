@@ -162,13 +162,26 @@ class SnakeSim:
             self.act[i] = d.act
 
     # --------------------------------------------------------------- sensors
+    @staticmethod
+    def sensor_shapes(config: SnakeConfig) -> dict[str, tuple[int, ...]]:
+        """Per-snake shapes of :meth:`sensors` (without the batch dimension)."""
+        n = config.n_links
+        return {
+            "head_position": (2,),
+            "head_velocity": (2,),
+            "heading": (1,),
+            "curvature": (n,),
+            "psi": (n,),
+            "pressure": (2 * n,),
+        }
+
     def sensors(self) -> dict[str, np.ndarray]:
         """Batched observations (paper Sec. II): head position/velocity, heading, curvatures
         kappa_i = delta_i / l_i, CPG outputs psi and chamber pressures."""
         return {
             "head_position": sensors.head_position(self.qpos),
             "head_velocity": sensors.head_velocity(self.qvel),
-            "heading": sensors.heading(self.qpos),
+            "heading": sensors.heading(self.qpos)[:, None],
             "curvature": sensors.curvatures(self.qpos, self.layout),
             "psi": self.drive.psi.copy(),
             "pressure": sensors.chamber_pressures(self.act, self.layout),

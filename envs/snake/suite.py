@@ -1,0 +1,129 @@
+"""dm_control face of the soft snake: a ``control.Task`` on the shared batched core with B = 1.
+
+Physics and task are kept apart (dm_control ``suite/swimmer.py`` style): :class:`SnakePhysics`
+is the compiled MJCF model; :class:`OpenLoopLocomotion` drives it through the CPG with a
+batched :class:`~envs.snake.tasks.SnakeTask` (default :class:`ForwardLocomotion`).
+
+Action: one array ``[a_1, ..., a_n, K_f]`` (a unbounded, decoded by paper eq. (decoder);
+K_f in ``[kf_min, kf_max]``).
+"""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+from dm_control import mujoco
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_env import specs
+
+from envs.cpg import MatsuokaParams
+from envs.snake.config import SnakeConfig
+from envs.snake.model import build_mjcf
+from envs.snake.simulator import SnakeSim
+from envs.snake.tasks import ForwardLocomotion, SnakeTask
+
+
+class SnakePhysics(mujoco.Physics):
+    """Soft snake physics. Instability warnings are logged instead of raised so that the task's
+    shared divergence check (:meth:`SnakeSim.end_step`) handles them."""
+
+    @classmethod
+    def from_config(cls, config: SnakeConfig) -> SnakePhysics:
+        root = build_mjcf(config)
+        return cls.from_xml_string(root.to_xml_string(), root.get_assets())
+
+    def step(self, nstep: int = 1) -> None:
+        with self.suppress_physics_errors():
+            super().step(nstep)
+
+
+class OpenLoopLocomotion(base.Task):
+    """CPG-driven snake task with B = 1 on the shared core (:class:`SnakeSim`)."""
+
+    def __init__(
+        self,
+        config: SnakeConfig,
+        task: SnakeTask | None = None,
+        cpg_params: MatsuokaParams | None = None,
+        randomize_cpg: bool = False,
+        random: np.random.RandomState | int | None = None,
+    ) -> None:
+        super().__init__(random=random)
+        self.config = config
+        self.task = task if task is not None else ForwardLocomotion()
+        self.cpg_params = cpg_params
+        self.randomize_cpg = randomize_cpg
+        self.sim: SnakeSim | None = None
+        self.diverged = False
+
+    def _rng(self) -> np.random.Generator | None:
+        return np.random.default_rng(self.random.randint(2**31)) if self.randomize_cpg else None
+
+    def initialize_episode(self, physics: SnakePhysics) -> None:
+        if self.sim is None or self.sim.datas[0] is not physics.data.ptr:
+            self.sim = SnakeSim(
+                self.config,
+                models=[physics.model.ptr],
+                datas=[physics.data.ptr],
+                cpg_params=self.cpg_params,
+            )
+        rng = self._rng()
+        self.sim.reset(None, rng)
+        self.task.reset(self.sim, np.arange(1), rng)
+        self.diverged = False
+        super().initialize_episode(physics)
+
+    def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
+        n = self.config.n_links
+        return specs.BoundedArray(
+            shape=(n + 1,),
+            dtype=np.float64,
+            minimum=[-np.inf] * n + [self.config.kf_min],
+            maximum=[np.inf] * n + [self.config.kf_max],
+            name="action_and_kf",
+        )
+
+    def before_step(self, action: np.ndarray, physics: SnakePhysics) -> None:
+        action = np.asarray(action, dtype=np.float64)
+        n = self.config.n_links
+        if action.shape != (n + 1,):
+            raise ValueError(
+                f"action must have shape ({n + 1},) = [a_1..a_{n}, K_f], got {action.shape}."
+            )
+        self.sim.begin_step(action[None, :n], action[n:])
+
+    def after_step(self, physics: SnakePhysics) -> None:
+        diverged = self.sim.end_step()
+        self.diverged = bool(diverged[0])
+        if self.diverged:
+            self.task.reset(self.sim, np.arange(1), self._rng())
+
+    def get_observation(self, physics: SnakePhysics) -> collections.OrderedDict:
+        return collections.OrderedDict((k, v[0]) for k, v in self.task.observe(self.sim).items())
+
+    def get_reward(self, physics: SnakePhysics) -> float:
+        return 0.0 if self.diverged else float(self.task.reward(self.sim)[0])
+
+    def get_termination(self, physics: SnakePhysics) -> float | None:
+        if self.diverged or bool(self.task.done(self.sim)[0]):
+            return 0.0
+        return None
+
+
+def load(
+    config: SnakeConfig | None = None,
+    task: SnakeTask | None = None,
+    time_limit: float = float("inf"),
+    cpg_params: MatsuokaParams | None = None,
+    randomize_cpg: bool = False,
+    random: np.random.RandomState | int | None = None,
+) -> control.Environment:
+    """dm_control environment of the soft snake (control step ``config.control_timestep``)."""
+    config = config or SnakeConfig()
+    physics = SnakePhysics.from_config(config)
+    loco = OpenLoopLocomotion(config, task, cpg_params, randomize_cpg, random)
+    return control.Environment(
+        physics, loco, time_limit=time_limit, control_timestep=config.control_timestep
+    )

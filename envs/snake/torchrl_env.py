@@ -1,0 +1,138 @@
+"""TorchRL face of the soft snake: ``SnakeEnv(EnvBase)`` stepping B snakes on the shared core.
+
+Action (Composite): ``"action"`` (B, n) unbounded CPG action a (decoded by paper eq. (decoder):
+u^e = sigmoid(a), u^f = 1 - u^e) and ``"kf"`` (B,) the frequency ratio K_f in
+``[kf_min, kf_max]``. Observations (float32): the task's keys (default the simulator sensors:
+head position/velocity, heading, curvatures kappa, CPG outputs psi, chamber pressures) and
+``"diverged"`` (B, 1) bool. A snake whose simulation diverges gets ``diverged = done =
+terminated = True``, reward 0, is reset immediately (its observation is the fresh state, never
+NaN) and a warning is logged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from envs.cpg import MatsuokaParams
+from envs.snake.config import SnakeConfig
+from envs.snake.simulator import SnakeSim, as_rows
+from envs.snake.tasks import ForwardLocomotion, SnakeTask
+
+
+class SnakeEnv(EnvBase):
+    """B soft snakes driven by a vectorised Matsuoka CPG (paper Sec. II-III).
+
+    Args:
+        config: snake parameters (default :class:`SnakeConfig`).
+        batch_size: number of snakes B.
+        task: batched task hooks (default :class:`ForwardLocomotion`).
+        cpg_params: Matsuoka parameters (default Table I).
+        randomize_cpg: add seeded noise to the CPG state at every reset.
+        models: optional per-snake ``MjModel`` list (e.g. domain randomisation); overrides
+            ``batch_size``.
+        device: torch device of the output tensors.
+    """
+
+    def __init__(
+        self,
+        config: SnakeConfig | None = None,
+        batch_size: int = 1,
+        task: SnakeTask | None = None,
+        cpg_params: MatsuokaParams | None = None,
+        randomize_cpg: bool = False,
+        models: Sequence[mujoco.MjModel] | None = None,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        config = config or SnakeConfig()
+        sim = SnakeSim(config, batch_size=batch_size, models=models, cpg_params=cpg_params)
+        super().__init__(device=device, batch_size=torch.Size([sim.batch_size]))
+        self.config = config
+        self.sim = sim
+        self.task = task if task is not None else ForwardLocomotion()
+        self.randomize_cpg = randomize_cpg
+        self._rng = np.random.default_rng()
+        self._make_specs()
+
+    def _make_specs(self) -> None:
+        b, n = self.sim.batch_size, self.config.n_links
+        obs = {
+            key: Unbounded(shape=(b, *shape), dtype=torch.float32, device=self.device)
+            for key, shape in self.task.observation_shapes(self.config).items()
+        }
+        obs["diverged"] = Categorical(2, shape=(b, 1), dtype=torch.bool, device=self.device)
+        self.observation_spec = Composite(obs, shape=(b,), device=self.device)
+        self.action_spec = Composite(
+            action=Unbounded(shape=(b, n), dtype=torch.float32, device=self.device),
+            kf=Bounded(
+                low=self.config.kf_min,
+                high=self.config.kf_max,
+                shape=(b,),
+                dtype=torch.float32,
+                device=self.device,
+            ),
+            shape=(b,),
+            device=self.device,
+        )
+        self.reward_spec = Unbounded(shape=(b, 1), dtype=torch.float32, device=self.device)
+        flag = Categorical(2, shape=(b, 1), dtype=torch.bool, device=self.device)
+        self.done_spec = Composite(
+            done=flag.clone(),
+            terminated=flag.clone(),
+            truncated=flag.clone(),
+            shape=(b,),
+            device=self.device,
+        )
+
+    def _rng_or_none(self) -> np.random.Generator | None:
+        return self._rng if self.randomize_cpg else None
+
+    def _observation(self, diverged: np.ndarray) -> dict[str, torch.Tensor]:
+        out = {
+            key: torch.from_numpy(np.asarray(value, dtype=np.float32))
+            for key, value in self.task.observe(self.sim).items()
+        }
+        out["diverged"] = torch.from_numpy(diverged[:, None].copy())
+        return out
+
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(self.sim.batch_size).cpu().numpy()
+        rows = as_rows(mask, self.sim.batch_size)
+        rng = self._rng_or_none()
+        self.sim.reset(rows, rng)
+        self.task.reset(self.sim, rows, rng)
+        b = self.sim.batch_size
+        out = self._observation(np.zeros(b, dtype=bool))
+        false = torch.zeros(b, 1, dtype=torch.bool)
+        out.update(done=false, terminated=false.clone(), truncated=false.clone())
+        return TensorDict(out, batch_size=self.batch_size).to(self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").detach().cpu().numpy()
+        kf = tensordict.get("kf").detach().cpu().numpy()
+        diverged = self.sim.step(action, kf)
+        if diverged.any():
+            self.task.reset(self.sim, np.flatnonzero(diverged), self._rng_or_none())
+        reward = np.where(diverged, 0.0, self.task.reward(self.sim))
+        terminated = self.task.done(self.sim) | diverged
+        out = self._observation(diverged)
+        term = torch.from_numpy(terminated[:, None].copy())
+        out.update(
+            reward=torch.from_numpy(reward.astype(np.float32)[:, None]),
+            done=term,
+            terminated=term.clone(),
+            truncated=torch.zeros_like(term),
+        )
+        return TensorDict(out, batch_size=self.batch_size).to(self.device)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng = np.random.default_rng(seed)
+        torch.manual_seed(seed if seed is not None else torch.seed())
