@@ -1,0 +1,160 @@
+"""PPOC: proximal policy optimisation option-critic (Klissarov et al. 2017; paper Sec. IV-C, VI).
+
+Loss terms, each a scalar entry of the output TensorDict (their sum is the total loss):
+
+* ``loss_objective``  = mean_t -min(rho_t A_t, clip(rho_t, 1 - eps, 1 + eps) A_t),
+  rho_t = pi(a_t | s_t, w_t) / pi_old(a_t | s_t, w_t), A_t the option-conditioned advantage of
+  :class:`~optionrl.objectives.OptionGAE` (baseline Q(s_t, w_t));
+* ``loss_entropy``    = -c_H mean_t H(pi(. | s_t, w_t));
+* ``loss_critic``     = c_Q mean_t d(Q(s_t, w_t), value_target_t);
+* ``loss_termination`` = c_beta mean_{t: not is_init} beta(s_t, w_{t-1})
+  (Q(s_t, w_{t-1}) - V(s_t) + xi);
+* ``loss_option_policy`` = c_Omega mean_{t in M} -min(r_t A^Omega_t, clip(r_t) A^Omega_t)
+  with r_t = pi_Omega(w_t | s_t) / pi_Omega,old(w_t | s_t), A^Omega_t = Q(s_t, w_t) - V(s_t)
+  (or -log pi_Omega(w_t | s_t) A^Omega_t when ``clip_option_policy=False``);
+* ``loss_option_entropy`` = -c_HOmega mean_{t in M} H(pi_Omega(. | s_t)).
+
+M (``option_policy_steps``): ``"switch"`` (default) keeps only the steps where w_t was actually
+drawn from pi_Omega (``is_init`` or ``termination``), the on-policy choice: elsewhere w_t = w_{t-1}
+whatever pi_Omega says. ``"all"`` uses every step (as in some public PPOC code).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from optionrl.modules.agent import OptionAgent
+from optionrl.modules.critic import OptionValueCritic
+from optionrl.modules.intra_option import IntraOptionPolicy
+from optionrl.modules.option_policy import PolicyOverOptions
+from optionrl.modules.termination import TerminationHead
+from optionrl.objectives import terms
+from optionrl.objectives.base import OptionLossBase
+from optionrl.objectives.value import StateValueMode
+
+OptionPolicySteps = Literal["switch", "all"]
+
+
+class PPOCLoss(OptionLossBase):
+    """PPOC loss; see the module docstring for every term.
+
+    Args:
+        agent: an :class:`OptionAgent` (or pass ``policy``, ``termination``, ``option_policy``,
+            ``critic``). The policy over options must be a softmax :class:`PolicyOverOptions`.
+        clip_epsilon: PPO clip range eps for both ratios.
+        entropy_coeff, option_entropy_coeff: c_H, c_HOmega.
+        critic_coeff, termination_coeff, option_policy_coeff: c_Q, c_beta, c_Omega.
+        termination_margin: xi (deliberation cost, Harb et al. 2018).
+        option_policy_steps: ``"switch"`` or ``"all"`` (see module docstring).
+        clip_option_policy: PPO-clip the option-policy ratio (needs ``option_log_prob``).
+        loss_critic_type: ``"smooth_l1"`` (TorchRL's PPO default), ``"l2"`` or ``"l1"``.
+        normalize_advantage: standardise A_t over the batch (as TorchRL's PPO).
+        state_value: V(s) = E_{pi_Omega} Q (``"policy"``) or max_w Q (``"max"``).
+        gamma, lmbda: for the default :class:`OptionGAE`, used when the input has no advantage.
+    """
+
+    def __init__(
+        self,
+        agent: OptionAgent | None = None,
+        *,
+        policy: IntraOptionPolicy | None = None,
+        termination: TerminationHead | None = None,
+        option_policy: PolicyOverOptions | None = None,
+        critic: OptionValueCritic | None = None,
+        clip_epsilon: float = 0.2,
+        entropy_coeff: float = 0.01,
+        option_entropy_coeff: float = 0.01,
+        critic_coeff: float = 1.0,
+        termination_coeff: float = 1.0,
+        option_policy_coeff: float = 1.0,
+        termination_margin: float = 0.01,
+        option_policy_steps: OptionPolicySteps = "switch",
+        clip_option_policy: bool = True,
+        loss_critic_type: str = "smooth_l1",
+        normalize_advantage: bool = False,
+        state_value: StateValueMode = "policy",
+        gamma: float = 0.99,
+        lmbda: float = 0.95,
+    ):
+        super().__init__(
+            agent,
+            policy=policy,
+            termination=termination,
+            option_policy=option_policy,
+            critic=critic,
+            entropy_coeff=entropy_coeff,
+            critic_coeff=critic_coeff,
+            termination_coeff=termination_coeff,
+            termination_margin=termination_margin,
+            loss_critic_type=loss_critic_type,
+            normalize_advantage=normalize_advantage,
+            state_value=state_value,
+            gamma=gamma,
+            lmbda=lmbda,
+        )
+        if not isinstance(self.option_policy, PolicyOverOptions):
+            raise ValueError(
+                "PPOCLoss trains a softmax policy over options; got "
+                f"{type(self.option_policy).__name__} (use OptionCriticLoss for epsilon-greedy)"
+            )
+        if not 0.0 < clip_epsilon < 1.0:
+            raise ValueError(f"clip_epsilon must be in (0, 1), got {clip_epsilon}")
+        if option_policy_steps not in ("switch", "all"):
+            raise ValueError(
+                f"option_policy_steps must be 'switch' or 'all', got {option_policy_steps!r}"
+            )
+        self.clip_epsilon = clip_epsilon
+        self.option_entropy_coeff = option_entropy_coeff
+        self.option_policy_coeff = option_policy_coeff
+        self.option_policy_steps = option_policy_steps
+        self.clip_option_policy = clip_option_policy
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        tensordict = tensordict.clone(False)
+        advantage = self._advantage(tensordict)
+        out = TensorDict({}, batch_size=[])
+
+        dist = self._intra_option_dist(tensordict)
+        log_prob = dist.log_prob(tensordict.get(self.tensor_keys.action))
+        old_log_prob = self._per_step(tensordict, self.tensor_keys.sample_log_prob)
+        loss, clipped = terms.clipped_surrogate(
+            log_prob, old_log_prob, advantage, self.clip_epsilon
+        )
+        out.set("loss_objective", loss.mean())
+        out.set("clip_fraction", clipped.float().mean())
+        out.set("kl_approx", (old_log_prob - log_prob).detach().mean())
+        self._entropy_terms(dist, out)
+        self._critic_terms(tensordict, out)
+        self._termination_terms(tensordict, out)
+        self._option_policy_terms(tensordict, out)
+        return out
+
+    def _option_policy_mask(self, tensordict: TensorDictBase) -> torch.Tensor | None:
+        if self.option_policy_steps == "all":
+            return None
+        is_init = self._per_step(tensordict, self.tensor_keys.is_init).bool()
+        return is_init | self._per_step(tensordict, self.tensor_keys.termination).bool()
+
+    def _option_policy_terms(self, tensordict: TensorDictBase, out: TensorDict) -> None:
+        """PPO-clipped (or plain) policy gradient for pi_Omega on A^Omega = Q(s,w) - V(s)."""
+        mask = self._option_policy_mask(tensordict)
+        option = tensordict.get(self.tensor_keys.option)
+        option_advantage = self._per_step(tensordict, self.tensor_keys.option_advantage).detach()
+        dist = self.values.option_dist(tensordict, None)
+        log_prob = dist.log_prob(option)
+        if self.clip_option_policy:
+            old = self._per_step(tensordict, self.tensor_keys.option_log_prob)
+            per_step, _ = terms.clipped_surrogate(
+                log_prob, old, option_advantage, self.clip_epsilon
+            )
+        else:
+            per_step = terms.policy_gradient(log_prob, option_advantage)
+        entropy = dist.entropy()
+        out.set("loss_option_policy", self.option_policy_coeff * terms.masked_mean(per_step, mask))
+        out.set("option_entropy", terms.masked_mean(entropy.detach(), mask))
+        out.set(
+            "loss_option_entropy", -self.option_entropy_coeff * terms.masked_mean(entropy, mask)
+        )

@@ -1,0 +1,65 @@
+"""Per-sample loss terms as pure tensor functions (each returns a tensor of the batch shape).
+
+* clipped surrogate (PPO, Schulman et al. 2017; PPOC, Klissarov et al. 2017):
+  L = -min(rho A, clip(rho, 1 - eps, 1 + eps) A), rho = exp(log pi - log pi_old);
+* policy gradient (option-critic, Bacon et al. 2017, intra-option policy gradient theorem):
+  L = -log pi * A;
+* termination (Bacon et al. 2017 termination gradient theorem, with margin xi as the
+  deliberation cost of Harb et al. 2018): L = beta(s_t, w_{t-1}) (Q(s_t, w_{t-1}) - V(s_t) + xi),
+  the bracket held constant;
+* masked mean: sum(x m) / max(sum(m), 1).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def clipped_surrogate(
+    log_prob: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantage: torch.Tensor,
+    clip_epsilon: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(-min(rho A, clip(rho) A), clipped indicator); the clip acts on log rho as in TorchRL."""
+    log_weight = log_prob - old_log_prob
+    clipped = log_weight.clamp(math.log1p(-clip_epsilon), math.log1p(clip_epsilon))
+    gain = torch.minimum(log_weight.exp() * advantage, clipped.exp() * advantage)
+    return -gain, (clipped != log_weight)
+
+
+def policy_gradient(log_prob: torch.Tensor, advantage: torch.Tensor) -> torch.Tensor:
+    """-log pi * A with A held constant."""
+    return -log_prob * advantage.detach()
+
+
+def termination_objective(
+    beta: torch.Tensor, option_advantage: torch.Tensor, margin: float
+) -> torch.Tensor:
+    """beta (A_Omega + xi) with A_Omega = Q(s, w_prev) - V(s) held constant."""
+    return beta * (option_advantage.detach() + margin)
+
+
+def masked_mean(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of ``values`` over the entries where ``mask`` is True (0 if none)."""
+    if mask is None:
+        return values.mean()
+    mask = mask.to(values.dtype)
+    return (values * mask).sum() / mask.sum().clamp_min(1.0)
+
+
+def standardize(advantage: torch.Tensor) -> torch.Tensor:
+    """(A - mean(A)) / max(std(A), eps), the same rule as TorchRL's PPO ``normalize_advantage``."""
+    eps = torch.finfo(torch.float).resolution
+    return (advantage - advantage.mean()) / advantage.std().clamp_min(eps)
+
+
+def entropy(dist: torch.distributions.Distribution) -> torch.Tensor:
+    """Analytic entropy if the distribution has one, else the 1-sample estimate -log p(x~p)."""
+    try:
+        return dist.entropy()
+    except NotImplementedError:
+        sample = dist.rsample() if dist.has_rsample else dist.sample()
+        return -dist.log_prob(sample)

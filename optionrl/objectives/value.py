@@ -1,0 +1,188 @@
+"""Option-aware generalised advantage estimation (Bacon et al. 2017; Klissarov et al. 2017).
+
+With Q = Q_Omega, beta, pi_Omega evaluated with the current networks (no gradient):
+
+    V(s)       = sum_w pi_Omega(w | s) Q(s, w)              (``state_value="policy"``)
+               = max_w Q(s, w)                              (``state_value="max"``)
+    U(s', w)   = (1 - beta(s', w)) Q(s', w) + beta(s', w) V(s')   (Bacon et al. 2017, eq. 3)
+    delta_t    = r_t + gamma (1 - terminated_{t+1}) U(s_{t+1}, w_t) - Q(s_t, w_t)
+    A_t        = delta_t + gamma lambda (1 - done_{t+1}) A_{t+1}   (GAE, cut at episode ends)
+    value_target_t     = A_t + Q(s_t, w_t)
+    option_advantage_t = Q(s_t, w_t) - V(s_t)
+
+A truncated (done, not terminated) step still bootstraps from U(s_{t+1}, w_t), where s_{t+1}
+is the ``("next", obs)`` entry. The recursion uses TorchRL's
+``vec_generalized_advantage_estimate`` with ``state_value = Q(s_t, w_t)`` and
+``next_state_value = U(s_{t+1}, w_t)``; with one option and beta = 0 it is TorchRL's GAE exactly.
+Input: a tensordict whose last batch dimension is time (TorchRL collector layout).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.objectives.value.functional import vec_generalized_advantage_estimate
+
+from optionrl import keys
+from optionrl.modules.critic import OptionValueCritic
+from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
+from optionrl.modules.termination import TerminationHead
+
+StateValueMode = Literal["policy", "max"]
+STATE_VALUE_MODES: tuple[str, ...] = ("policy", "max")
+
+
+def gather_option(values: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
+    """values[..., w] for values [*B, K] and option [*B] -> [*B]."""
+    return values.gather(-1, option.unsqueeze(-1)).squeeze(-1)
+
+
+def state_value(q: torch.Tensor, probs: torch.Tensor, mode: StateValueMode) -> torch.Tensor:
+    """V(s) = sum_w pi_Omega(w|s) Q(s, w) (``"policy"``) or max_w Q(s, w) (``"max"``)."""
+    if mode == "policy":
+        return (probs * q).sum(-1)
+    if mode == "max":
+        return q.max(-1).values
+    raise ValueError(f"state_value must be one of {STATE_VALUE_MODES}, got {mode!r}")
+
+
+def observations(tensordict: TensorDictBase, obs_keys: Sequence[str]) -> list[torch.Tensor]:
+    return [tensordict.get(k) for k in obs_keys]
+
+
+class OptionValueTerms(nn.Module):
+    """Q(s,.), beta(s, w), pi_Omega(.|s) and V(s) from the agent's networks at explicit states."""
+
+    def __init__(
+        self,
+        critic: OptionValueCritic,
+        termination: TerminationHead,
+        option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy,
+        state_value_mode: StateValueMode = "policy",
+    ):
+        super().__init__()
+        if state_value_mode not in STATE_VALUE_MODES:
+            raise ValueError(
+                f"state_value must be one of {STATE_VALUE_MODES}, got {state_value_mode!r}"
+            )
+        self.critic = critic
+        self.termination = termination
+        self.option_policy = option_policy
+        self.state_value_mode = state_value_mode
+
+    def q_values(self, tensordict: TensorDictBase) -> torch.Tensor:
+        return self.critic.values(observations(tensordict, self.critic.observation_keys))
+
+    def beta(self, tensordict: TensorDictBase, option: torch.Tensor) -> torch.Tensor:
+        return self.termination.prob(
+            observations(tensordict, self.termination.observation_keys), option
+        )
+
+    def option_dist(
+        self, tensordict: TensorDictBase, q: torch.Tensor | None
+    ) -> torch.distributions.Categorical:
+        obs_keys = getattr(self.option_policy, "observation_keys", [])
+        return self.option_policy.dist(observations(tensordict, obs_keys), q)
+
+    def v_value(self, tensordict: TensorDictBase, q: torch.Tensor) -> torch.Tensor:
+        if self.state_value_mode == "max":
+            return q.max(-1).values
+        return state_value(q, self.option_dist(tensordict, q).probs, "policy")
+
+
+class OptionGAE(nn.Module):
+    """Option-aware GAE; see the module docstring for the equations.
+
+    Args:
+        gamma: discount.
+        lmbda: GAE lambda (1.0 gives Monte-Carlo returns bootstrapped at the rollout end).
+        critic, termination, option_policy: the agent's networks (evaluated without gradient).
+        state_value: how V(s) is formed, ``"policy"`` (PPOC) or ``"max"`` (option-critic).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        advantage: str = keys.ADVANTAGE
+        value_target: str = keys.VALUE_TARGET
+        option_advantage: str = keys.OPTION_ADVANTAGE
+        option: str = keys.OPTION
+        reward: str = keys.REWARD
+        done: str = keys.DONE
+        terminated: str = keys.TERMINATED
+
+    default_keys = _AcceptedKeys
+
+    def __init__(
+        self,
+        *,
+        gamma: float,
+        lmbda: float,
+        critic: OptionValueCritic,
+        termination: TerminationHead,
+        option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy,
+        state_value: StateValueMode = "policy",
+    ):
+        super().__init__()
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma}")
+        if not 0.0 <= lmbda <= 1.0:
+            raise ValueError(f"lmbda must be in [0, 1], got {lmbda}")
+        self.gamma = gamma
+        self.lmbda = lmbda
+        self.terms = OptionValueTerms(critic, termination, option_policy, state_value)
+        self.tensor_keys = self._AcceptedKeys()
+
+    def set_keys(self, **kwargs: str) -> None:
+        for name, value in kwargs.items():
+            if name not in self._AcceptedKeys.__dataclass_fields__:
+                raise ValueError(
+                    f"{name} is not an accepted key of OptionGAE; accepted: "
+                    f"{list(self._AcceptedKeys.__dataclass_fields__)}"
+                )
+            setattr(self.tensor_keys, name, value)
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if tensordict.batch_dims < 1:
+            raise ValueError(
+                "OptionGAE needs a tensordict with a time dimension (last batch dim), "
+                f"got batch_size={tuple(tensordict.batch_size)}"
+            )
+        tk = self.tensor_keys
+        next_td = tensordict.get("next")
+        option = tensordict.get(tk.option)
+        q = self.terms.q_values(tensordict)
+        q_next = self.terms.q_values(next_td)
+        beta_next = self.terms.beta(next_td, option)
+        v_next = self.terms.v_value(next_td, q_next)
+        u_next = (1.0 - beta_next) * gather_option(q_next, option) + beta_next * v_next
+        q_taken = gather_option(q, option)
+
+        reward = next_td.get(tk.reward)
+        feature_shape = reward.shape[tensordict.batch_dims :]
+        if feature_shape != (1,):
+            raise ValueError(
+                f"OptionGAE expects a scalar reward of shape [*B, T, 1], got {tuple(reward.shape)}"
+            )
+        done = next_td.get(tk.done)
+        terminated = next_td.get(tk.terminated)
+        advantage, value_target = vec_generalized_advantage_estimate(
+            self.gamma,
+            self.lmbda,
+            q_taken.unsqueeze(-1),
+            u_next.unsqueeze(-1).to(reward.dtype),
+            reward,
+            done,
+            terminated,
+            time_dim=-2,
+        )
+        option_advantage = q_taken - self.terms.v_value(tensordict, q)
+        tensordict.set(tk.advantage, advantage)
+        tensordict.set(tk.value_target, value_target)
+        tensordict.set(tk.option_advantage, option_advantage.unsqueeze(-1))
+        return tensordict
