@@ -228,7 +228,7 @@ class MatsuokaNetwork:
         if not np.all(np.isfinite(u) & (u >= 0.0)):
             raise ValueError(
                 f"tonic inputs must be finite and >= 0 (Matsuoka tonic inputs are excitatory), got "
-                f"min {np.nanmin(u)}; map actions through decode_action first."
+                f"min {u.min()}; map actions through decode_action first."
             )
         return np.concatenate((u[:, 0::2], u[:, 1::2]), axis=1)
 
