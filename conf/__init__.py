@@ -1,0 +1,1 @@
+"""Hydra configs of optionrl (loaded by the apps as ``pkg://conf``)."""

@@ -1,0 +1,21 @@
+# Classic on-policy option-critic (Bacon et al. 2017; A2OC-style, Harb et al. 2018):
+# epsilon-greedy policy over options, one gradient step per batch.
+name: oc
+n_options: 4
+hidden: [64, 64]
+parameterisation: per_option_heads
+distribution: tanh_normal
+option_policy: epsilon_greedy
+epsilon: 0.05
+lr: 7.0e-4
+critic_lr: 7.0e-4
+gamma: 0.99
+lmbda: 0.95
+epochs: 1
+minibatch_size: null # whole batch
+max_grad_norm: 1.0
+loss:
+  _target_: optionrl.objectives.OptionCriticLoss
+  _partial_: true
+  entropy_coeff: 0.01
+  termination_margin: 0.01

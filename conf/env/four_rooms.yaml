@@ -1,0 +1,13 @@
+# Four Rooms (Sutton, Precup & Singh 1999) as in Bacon et al. (2017); natively batched.
+factory:
+  _target_: envs.four_rooms.FourRoomsEnv
+  batch_size: ${..num_envs}
+  max_steps: 1000
+  goal_change_every: 1000
+batching: native
+num_envs: 8
+observation_keys: [observation]
+action_key: action
+option_features: null
+option_feature_key: null
+transforms: []

@@ -1,0 +1,3 @@
+backend: csv
+experiment_name: optionrl
+kwargs: {}

@@ -1,0 +1,3 @@
+backend: none
+experiment_name: optionrl
+kwargs: {}

@@ -1,0 +1,4 @@
+# Needs `pip install tensorboard`.
+backend: tensorboard
+experiment_name: optionrl
+kwargs: {}

@@ -1,0 +1,3 @@
+# One stage: every part learns, no behaviour override.
+stages:
+  - name: train

@@ -1,0 +1,34 @@
+# Primary config of `optionrl-train`. Groups: algo, env, stage, logger, experiment (presets).
+defaults:
+  - _self_
+  - algo: ppoc
+  - env: pendulum
+  - stage: single
+  - logger: csv
+  - experiment: null
+
+seed: 0
+device: cpu
+total_frames: 100_000
+# Stop after this many training iterations (null = run to total_frames); a checkpoint is written.
+max_iterations: null
+# Output directory (Hydra's run/sweep dir by default).
+run_dir: ${hydra:runtime.output_dir}
+# Path of a checkpoint to resume from (e.g. ${run_dir}/checkpoints/last.pt of a killed run).
+resume: null
+progress_bar: true
+
+collector:
+  frames_per_batch: 2048
+  # Reset every env at the start of each batch (makes resumed runs bit-identical; off for
+  # long-horizon tasks whose episodes span batches).
+  reset_at_each_iter: false
+
+checkpoint:
+  every: 10 # iterations; the last one is always written
+  keep_every: null # also keep iteration-numbered copies every N iterations
+
+eval:
+  every: 10 # iterations; 0 disables periodic evaluation
+  episodes: 4 # episodes per evaluation (at least; a batched env finishes several at once)
+  max_steps: 1000 # steps per eval rollout

@@ -1,0 +1,1 @@
+"""Hydra entry points: ``optionrl-train`` (:mod:`optionrl.apps.train`) and ``optionrl-eval``."""

@@ -1,0 +1,142 @@
+"""Config -> objects for the Hydra apps: environments (via ``_target_``), algorithm, schedule.
+
+The apps are the only place where configs meet code (DESIGN.md §2: conf -> apps -> (optionrl,
+envs)); environments are instantiated from ``env.factory._target_``, so a user's own env plugs in
+exactly like Four Rooms or the snake.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import (
+    Compose,
+    EnvBase,
+    ParallelEnv,
+    RewardSum,
+    SerialEnv,
+    StepCounter,
+    TensorDictPrimer,
+    TransformedEnv,
+)
+
+from optionrl.stages import StageSchedule
+from optionrl.train.algorithms import (
+    ALGORITHMS,
+    OPTION_ALGORITHMS,
+    Algorithm,
+    build_option_algorithm,
+    build_ppo_algorithm,
+    env_action_spec,
+    observation_shapes,
+)
+from optionrl.train.trainer import TrainSettings
+from optionrl.transforms import make_option_transforms
+
+BATCHING = ("native", "serial", "parallel", "single")
+
+
+def _instantiate_env(factory_cfg: DictConfig) -> EnvBase:
+    return instantiate(factory_cfg)
+
+
+def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBase:
+    """Base env (batched as configured) + ``transforms`` + StepCounter, RewardSum (+ options)."""
+    batching = env_cfg.batching
+    factory = functools.partial(_instantiate_env, env_cfg.factory)
+    if batching == "native" or batching == "single":
+        base = factory()
+    elif batching == "serial":
+        base = SerialEnv(int(env_cfg.num_envs), factory)
+    elif batching == "parallel":
+        base = ParallelEnv(int(env_cfg.num_envs), factory)
+    else:
+        raise ValueError(f"env.batching must be one of {BATCHING}, got {batching!r}")
+    transforms = [instantiate(t) for t in env_cfg.get("transforms") or []]
+    transforms += [StepCounter(), RewardSum()]
+    if n_options is not None:
+        transforms.append(option_transforms(n_options))
+    env = TransformedEnv(base, Compose(*transforms))
+    env.set_seed(seed)
+    return env
+
+
+def option_transforms(n_options: int) -> Compose:
+    """``make_option_transforms`` with the ``prev_option`` primer expanded to the env batch."""
+    composed = make_option_transforms(n_options)
+    for transform in composed:
+        if isinstance(transform, TensorDictPrimer) and transform.expand_specs is None:
+            transform.expand_specs = True  # batched envs: primer spec gets the batch shape
+    return composed
+
+
+def n_options_of(cfg: DictConfig) -> int | None:
+    return int(cfg.algo.n_options) if cfg.algo.name in OPTION_ALGORITHMS else None
+
+
+def build_algorithm(cfg: DictConfig, env: EnvBase) -> Algorithm:
+    """The configured algorithm; ``algo.loss`` is a ``_partial_`` loss class."""
+    name = cfg.algo.name
+    if name not in ALGORITHMS:
+        raise ValueError(f"algo.name must be one of {ALGORITHMS}, got {name!r}")
+    algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
+    loss_factory = instantiate(cfg.algo.loss)
+    obs_keys = list(cfg.env.observation_keys)
+    action_key = cfg.env.get("action_key", "action")
+    if name == "ppo":
+        return build_ppo_algorithm(
+            algo_cfg, env, loss_factory, observation_keys=obs_keys, action_key=action_key
+        )
+    features = cfg.env.get("option_features")
+    return build_option_algorithm(
+        algo_cfg,
+        env,
+        loss_factory,
+        observation_keys=obs_keys,
+        action_key=action_key,
+        option_features=None if features is None else list(features),
+        option_feature_key=cfg.env.get("option_feature_key"),
+    )
+
+
+def build_schedule(cfg: DictConfig) -> StageSchedule:
+    schedule = StageSchedule.from_config(OmegaConf.to_container(cfg.stage.stages, resolve=True))
+    n_options = n_options_of(cfg)
+    if n_options is not None:
+        features = cfg.env.get("option_features")
+        schedule.resolve(None if features is None else list(features), n_options)
+    return schedule
+
+
+def compat_signature(cfg: DictConfig, env: EnvBase) -> dict[str, Any]:
+    """Shapes a checkpoint must agree with: observation shapes and the action shape."""
+    action_key = cfg.env.get("action_key", "action")
+    action = env_action_spec(env, action_key)
+    return {
+        "observation_shapes": observation_shapes(env, list(cfg.env.observation_keys)),
+        "action_shape": tuple(action.shape[len(env.batch_size) :]),
+        "action_key": action_key,
+        "n_options": n_options_of(cfg),
+    }
+
+
+def train_settings(cfg: DictConfig) -> TrainSettings:
+    return TrainSettings(
+        total_frames=int(cfg.total_frames),
+        frames_per_batch=int(cfg.collector.frames_per_batch),
+        epochs=int(cfg.algo.epochs),
+        minibatch_size=cfg.algo.minibatch_size,
+        max_grad_norm=cfg.algo.max_grad_norm,
+        reset_at_each_iter=bool(cfg.collector.reset_at_each_iter),
+        max_iterations=cfg.max_iterations,
+        checkpoint_every=int(cfg.checkpoint.every),
+        keep_every=cfg.checkpoint.keep_every,
+        eval_every=int(cfg.eval.every),
+        eval_episodes=int(cfg.eval.episodes),
+        eval_max_steps=int(cfg.eval.max_steps),
+        eval_seed=int(cfg.seed) + 10_000,
+        progress_bar=bool(cfg.progress_bar),
+    )

@@ -1,0 +1,68 @@
+"""``optionrl-eval checkpoint=PATH``: deterministic evaluation of a checkpoint -> metrics.json.
+
+The env and algorithm configs come from the checkpoint; ``env_overrides`` (a mapping merged into
+the checkpoint's env config, e.g. ``+env_overrides.num_envs=1``) changes the evaluation env.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
+from optionrl.apps.train import seed_everything
+from optionrl.train.algorithms import check_env_matches
+from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+from optionrl.train.task_hooks import restore_task_state
+from optionrl.train.trainer import evaluate
+
+
+def run_eval(cfg: DictConfig) -> dict[str, float]:
+    """Evaluate ``cfg.checkpoint`` deterministically; write and return the metrics."""
+    path = Path(cfg.checkpoint)
+    state = load_checkpoint(path, ("model", "config", "compat", "schedule", "env_task_state"))
+    train_cfg = OmegaConf.create(state["config"])
+    overrides = cfg.get("env_overrides")
+    if overrides:
+        train_cfg.env = OmegaConf.merge(train_cfg.env, overrides)
+    seed_everything(int(cfg.seed))
+    env = build_env(train_cfg.env, n_options=n_options_of(train_cfg), seed=int(cfg.seed))
+    compat = state["compat"]
+    check_env_matches(
+        env, compat["observation_shapes"], compat["action_shape"], compat["action_key"]
+    )
+    algorithm = build_algorithm(train_cfg, env)
+    try:
+        algorithm.model.load_state_dict(state["model"])
+    except RuntimeError as err:
+        raise CheckpointError(
+            f"checkpoint {path}: the model weights do not fit the network built from its own "
+            f"config ({err}); the file is incompatible with this optionrl version"
+        ) from err
+    schedule = build_schedule(train_cfg)
+    schedule.load_state_dict(state["schedule"])
+    if algorithm.agent is not None:
+        schedule.apply(algorithm.agent)
+    if not overrides:
+        restore_task_state(env, state["env_task_state"])
+    env.set_seed(int(cfg.seed))
+    metrics = evaluate(
+        env, algorithm.policy, max_steps=int(cfg.max_steps), min_episodes=int(cfg.episodes)
+    )
+    metrics |= {"frames": float(state["counters"]["frames"]), "stage": schedule.current.name}
+    output = Path(cfg.output) if cfg.output else path.parent / "metrics.json"
+    output.write_text(json.dumps(metrics, indent=2))
+    env.close()
+    return metrics
+
+
+@hydra.main(config_path="pkg://conf", config_name="eval", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    print(json.dumps(run_eval(cfg), indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,252 @@
+"""What the trainer trains: acting policy, loss, advantage estimator and optimiser groups.
+
+Three algorithms share one interface (:class:`Algorithm`):
+
+- ``ppoc`` / ``oc``: an :class:`~optionrl.modules.OptionAgent` (``build_option_agent``), the
+  option-aware GAE (:class:`~optionrl.objectives.OptionGAE`) and a loss built from the agent
+  (``PPOCLoss`` or ``OptionCriticLoss``, from the config's ``loss`` partial);
+- ``ppo``: the flat baseline, TorchRL's ``ClipPPOLoss`` + ``GAE`` with the same MLP sizes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Categorical, TensorSpec
+from torchrl.envs import EnvBase
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import LossModule
+from torchrl.objectives.value import GAE
+
+from optionrl.modules import OptionAgent, OptionFeature, build_option_agent
+from optionrl.objectives import OptionGAE
+
+OPTION_ALGORITHMS = ("ppoc", "oc")
+ALGORITHMS = (*OPTION_ALGORITHMS, "ppo")
+
+
+@dataclass
+class Algorithm:
+    """Everything one training iteration needs.
+
+    ``model`` holds every learnable module (it is what checkpoints store); ``param_groups`` are
+    the optimiser groups (critic with its own step size, paper Sec. VI); ``agent`` is the option
+    agent stage schedules act on (None for flat PPO).
+    """
+
+    name: str
+    policy: nn.Module
+    model: nn.Module
+    loss: LossModule
+    advantage: Callable[[TensorDictBase], TensorDictBase]
+    param_groups: list[dict[str, Any]]
+    agent: OptionAgent | None = None
+    n_options: int | None = None
+
+
+def observation_shapes(env: EnvBase, observation_keys: Sequence[str]) -> dict[str, tuple]:
+    """Per-env shape of each observation key (batch dims dropped); a clear error if missing."""
+    spec = env.observation_spec
+    missing = [k for k in observation_keys if k not in spec.keys(True)]
+    if missing:
+        raise ValueError(
+            f"observation keys {missing} are not produced by the env (it has "
+            f"{sorted(map(str, spec.keys(True, True)))}); fix env.observation_keys"
+        )
+    nb = len(env.batch_size)
+    return {k: tuple(spec[k].shape[nb:]) for k in observation_keys}
+
+
+def env_action_spec(env: EnvBase, action_key: str) -> TensorSpec:
+    """The env's action spec at ``action_key`` (the snake's action is a Composite)."""
+    spec = env.full_action_spec
+    if action_key not in spec.keys(True):
+        raise ValueError(
+            f"action key {action_key!r} is not in the env's action spec "
+            f"(keys {sorted(map(str, spec.keys(True, True)))}); fix env.action_key"
+        )
+    return spec[action_key]
+
+
+def check_env_matches(
+    env: EnvBase,
+    expected_obs: Mapping[str, Sequence[int]],
+    expected_action: Sequence[int],
+    action_key: str = "action",
+) -> None:
+    """Raise ValueError naming both shapes when env and policy disagree."""
+    keys = list(expected_obs)
+    env_obs = observation_shapes(env, keys)
+    for key in keys:
+        if tuple(env_obs[key]) != tuple(expected_obs[key]):
+            raise ValueError(
+                f"observation shape mismatch for {key!r}: the env produces "
+                f"{tuple(env_obs[key])} but the policy expects {tuple(expected_obs[key])}; "
+                "use the env config the policy was trained with"
+            )
+    env_action = tuple(env_action_spec(env, action_key).shape[len(env.batch_size) :])
+    if env_action != tuple(expected_action):
+        raise ValueError(
+            f"action shape mismatch: the env takes actions of shape {env_action} but the policy "
+            f"outputs {tuple(expected_action)}; use the env config the policy was trained with"
+        )
+
+
+def _flat_input_dim(shapes: Mapping[str, tuple]) -> int:
+    bad = {k: s for k, s in shapes.items() if len(s) != 1}
+    if bad:
+        raise ValueError(f"MLP policies need flat (1-D) observations, got shapes {bad}")
+    return sum(s[0] for s in shapes.values())
+
+
+def build_option_algorithm(
+    cfg: Mapping[str, Any],
+    env: EnvBase,
+    loss_factory: Callable[[OptionAgent], LossModule],
+    *,
+    observation_keys: Sequence[str],
+    action_key: str = "action",
+    option_features: Sequence[float] | None = None,
+    option_feature_key: str | None = None,
+) -> Algorithm:
+    """PPOC / option-critic from an algo config (keys as in ``conf/algo/ppoc.yaml``)."""
+    shapes = observation_shapes(env, observation_keys)
+    n_options = int(cfg["n_options"])
+    if option_features is not None and len(option_features) != n_options:
+        raise ValueError(
+            f"env.option_features has {len(option_features)} entries but algo.n_options is "
+            f"{n_options}; they must agree (one feature per option)"
+        )
+    agent = build_option_agent(
+        _flat_input_dim(shapes),
+        env_action_spec(env, action_key),
+        n_options,
+        hidden=tuple(cfg["hidden"]),
+        parameterisation=cfg.get("parameterisation", "shared"),
+        option_features=option_features,
+        observation_keys=list(observation_keys),
+        distribution=cfg.get("distribution", "tanh_normal"),
+        option_policy=cfg.get("option_policy", "softmax"),
+        epsilon=float(cfg.get("epsilon", 0.05)),
+    )
+    policy: nn.Module = agent.executor
+    if option_feature_key is not None:
+        if option_features is None:
+            raise ValueError("env.option_feature_key is set but env.option_features is null")
+        policy = TensorDictSequential(
+            agent.executor, OptionFeature(option_features, out_key=option_feature_key)
+        )
+    state_value = "max" if cfg.get("option_policy") == "epsilon_greedy" else "policy"
+    advantage = OptionGAE(
+        gamma=float(cfg["gamma"]),
+        lmbda=float(cfg["lmbda"]),
+        critic=agent.critic,
+        termination=agent.termination,
+        option_policy=agent.option_policy,
+        state_value=state_value,
+    )
+    critic_params = list(agent.parameters_of("critic"))
+    critic_ids = {id(p) for p in critic_params}
+    others = [p for p in agent.parameters() if id(p) not in critic_ids]
+    return Algorithm(
+        name=cfg["name"],
+        policy=policy,
+        model=nn.ModuleDict({"agent": agent}),
+        loss=loss_factory(agent),
+        advantage=advantage,
+        param_groups=[
+            {"params": others, "lr": float(cfg["lr"])},
+            {"params": critic_params, "lr": float(cfg.get("critic_lr", cfg["lr"]))},
+        ],
+        agent=agent,
+        n_options=n_options,
+    )
+
+
+def build_ppo_algorithm(
+    cfg: Mapping[str, Any],
+    env: EnvBase,
+    loss_factory: Callable[..., LossModule],
+    *,
+    observation_keys: Sequence[str],
+    action_key: str = "action",
+) -> Algorithm:
+    """Flat PPO baseline: Gaussian (tanh-squashed) or categorical actor and a value MLP."""
+    obs_keys = list(observation_keys)
+    in_dim = _flat_input_dim(observation_shapes(env, obs_keys))
+    hidden = list(cfg["hidden"])
+    action_spec = env_action_spec(env, action_key)
+    if isinstance(action_spec, Categorical):
+        net = MLP(
+            in_features=in_dim,
+            out_features=int(action_spec.space.n),
+            num_cells=hidden,
+            activation_class=nn.Tanh,
+        )
+        actor = ProbabilisticActor(
+            TensorDictModule(net, in_keys=obs_keys, out_keys=["logits"]),
+            in_keys=["logits"],
+            spec=action_spec,
+            distribution_class=torch.distributions.Categorical,
+            return_log_prob=True,
+        )
+    else:
+        act_dim = int(action_spec.shape[-1])
+        net = nn.Sequential(
+            MLP(
+                in_features=in_dim,
+                out_features=2 * act_dim,
+                num_cells=hidden,
+                activation_class=nn.Tanh,
+            ),
+            NormalParamExtractor(),
+        )
+        actor = ProbabilisticActor(
+            TensorDictModule(net, in_keys=obs_keys, out_keys=["loc", "scale"]),
+            in_keys=["loc", "scale"],
+            spec=action_spec,
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+            return_log_prob=True,
+        )
+    critic = ValueOperator(
+        MLP(in_features=in_dim, out_features=1, num_cells=hidden, activation_class=nn.Tanh),
+        in_keys=obs_keys,
+    )
+    loss = loss_factory(actor_network=actor, critic_network=critic)
+    advantage = GAE(
+        gamma=float(cfg["gamma"]),
+        lmbda=float(cfg["lmbda"]),
+        value_network=critic,
+        average_gae=False,
+    )
+    return Algorithm(
+        name="ppo",
+        policy=actor,
+        model=nn.ModuleDict({"actor": actor, "critic": critic}),
+        loss=loss,
+        advantage=advantage,
+        param_groups=[
+            {"params": list(actor.parameters()), "lr": float(cfg["lr"])},
+            {"params": list(critic.parameters()), "lr": float(cfg.get("critic_lr", cfg["lr"]))},
+        ],
+    )
+
+
+def check_policy_on_env(env: EnvBase, policy: nn.Module, action_key: str = "action") -> None:
+    """Run the policy once on a reset of ``env``; the action shape must match the env's spec."""
+    spec = env_action_spec(env, action_key)
+    with torch.no_grad():
+        td = policy(env.reset())
+    action = td.get(action_key)
+    if action.shape != spec.shape:
+        raise ValueError(
+            f"action shape mismatch: the policy outputs {tuple(action.shape)} for {action_key!r} "
+            f"but the env expects {tuple(spec.shape)}; check the env's action spec and the policy"
+        )

@@ -1,0 +1,44 @@
+"""Logger setup from config, on top of TorchRL's ``get_logger`` (csv, tensorboard, wandb, mlflow)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from torchrl.record.loggers import Logger, get_logger
+
+BACKENDS = ("csv", "tensorboard", "wandb", "mlflow", "none")
+
+
+def make_logger(
+    cfg: Mapping[str, Any], run_dir: str | Path, state: Mapping[str, Any] | None = None
+) -> Logger | None:
+    """Build the logger named by ``cfg["backend"]`` writing under ``run_dir``.
+
+    ``cfg`` keys: ``backend`` (one of :data:`BACKENDS`), ``experiment_name`` and ``kwargs``
+    (passed to ``get_logger``, e.g. ``wandb_kwargs: {project: ...}``). ``state`` is a previous
+    ``logger.state_dict()`` (from a checkpoint) to continue the same log on resume.
+    """
+    backend = cfg.get("backend", "csv")
+    if backend not in BACKENDS:
+        raise ValueError(f"logger backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "none":
+        return None
+    if state is not None and backend not in ("csv", "tensorboard", "wandb"):
+        state = None  # TorchRL only resumes these backends; mlflow starts a new run.
+    return get_logger(
+        backend,
+        logger_name=str(Path(run_dir) / "logs"),
+        experiment_name=cfg.get("experiment_name", "optionrl"),
+        state_dict=state,
+        **dict(cfg.get("kwargs") or {}),
+    )
+
+
+def log_scalars(logger: Logger | None, scalars: Mapping[str, float], step: int) -> None:
+    """Log every scalar under its name at ``step`` (frames)."""
+    if logger is None:
+        return
+    for name, value in scalars.items():
+        logger.log_scalar(name, float(value), step=step)

@@ -1,0 +1,70 @@
+"""Generic env-side task hooks: task state for checkpoints and task metrics for the logger.
+
+Any object in the env stack — the env itself, a ``TransformedEnv``'s base env, each of its
+transforms, or each sub-env of a ``SerialEnv`` — may implement
+
+- ``task_state() -> dict`` and ``load_task_state(dict)``: task state such as a curriculum level
+  or the Four Rooms goal cell; the trainer stores it in checkpoints and restores it on resume;
+- ``metrics() -> dict[str, float]``: scalars the trainer logs every iteration.
+
+(The hook names differ from ``state_dict`` on purpose: TorchRL envs and transforms are
+``nn.Module`` s whose ``state_dict`` means module buffers.) In addition, every batch entry whose
+key starts with ``task_`` (e.g. ``("next", "task_level")``) is logged as its batch mean.
+``ParallelEnv`` workers live in other processes and are not reached; use a natively batched env or
+``SerialEnv`` for task state that must survive a resume.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
+
+
+def env_stack(env: Any) -> Iterator[tuple[str, Any]]:
+    """Yield ``(path, object)`` for the env, its base envs, transforms and serial sub-envs."""
+    yield "env", env
+    if isinstance(env, TransformedEnv):
+        for i, transform in enumerate(env.transform):
+            yield f"transform{i}", transform
+        for path, obj in env_stack(env.base_env):
+            yield f"base.{path}", obj
+    elif isinstance(env, SerialEnv) and not isinstance(env, ParallelEnv):
+        for i, sub in enumerate(getattr(env, "_envs", []) or []):
+            for path, obj in env_stack(sub):
+                yield f"sub{i}.{path}", obj
+
+
+def collect_task_state(env: EnvBase) -> dict[str, Any]:
+    """``{path: obj.task_state()}`` for every object in the stack that has the hook."""
+    return {path: obj.task_state() for path, obj in env_stack(env) if hasattr(obj, "task_state")}
+
+
+def restore_task_state(env: EnvBase, state: dict[str, Any]) -> None:
+    """Inverse of :func:`collect_task_state`; a mismatch of hook owners is a clear error."""
+    owners = {path: obj for path, obj in env_stack(env) if hasattr(obj, "load_task_state")}
+    if set(owners) != set(state):
+        raise ValueError(
+            f"env task state in the checkpoint belongs to {sorted(state)} but the configured env "
+            f"has task hooks at {sorted(owners)}; resume with the same env config"
+        )
+    for path, sub_state in state.items():
+        owners[path].load_task_state(sub_state)
+
+
+def task_metrics(env: EnvBase, batch: TensorDictBase | None = None) -> dict[str, float]:
+    """Scalars from ``metrics()`` hooks (mean over sub-envs) and ``task_*`` batch entries."""
+    values: dict[str, list[float]] = {}
+    for _, obj in env_stack(env):
+        metrics = getattr(obj, "metrics", None)
+        if callable(metrics):
+            for name, value in metrics().items():
+                values.setdefault(name, []).append(float(value))
+    if batch is not None:
+        for key in batch.keys(include_nested=True, leaves_only=True):
+            leaf = key if isinstance(key, str) else key[-1]
+            if leaf.startswith("task_") and (isinstance(key, str) or key[0] == "next"):
+                values.setdefault(leaf, []).append(batch.get(key).float().mean().item())
+    return {name: sum(v) / len(v) for name, v in values.items()}

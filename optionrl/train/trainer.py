@@ -1,0 +1,296 @@
+"""The training loop: collect -> advantage -> epochs of minibatches -> log -> evaluate -> checkpoint.
+
+:meth:`Trainer.train` is the readable loop; everything else is machinery behind named methods.
+Resuming (:meth:`Trainer.load`) restores model, optimiser, stage schedule, counters, RNG states,
+env task state (:mod:`optionrl.train.task_hooks`) and the logger, so a killed run continues where
+its last checkpoint left it; with ``reset_at_each_iter=True`` the continuation is bit-identical.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.record.loggers import Logger
+from tqdm import tqdm
+
+from optionrl.stages import StageSchedule
+from optionrl.train.algorithms import Algorithm
+from optionrl.train.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from optionrl.train.diagnostics import episode_stats, option_stats
+from optionrl.train.loggers import log_scalars
+from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT_SECTIONS = ("model", "optimizer", "schedule", "counters", "rng", "env_task_state")
+
+
+@dataclass
+class TrainSettings:
+    """Loop settings (see ``conf/train.yaml``)."""
+
+    total_frames: int
+    frames_per_batch: int
+    epochs: int
+    minibatch_size: int | None
+    max_grad_norm: float | None
+    reset_at_each_iter: bool = False
+    max_iterations: int | None = None
+    checkpoint_every: int = 10
+    keep_every: int | None = None
+    eval_every: int = 10
+    eval_episodes: int = 4
+    eval_max_steps: int = 1000
+    eval_seed: int = 10_000
+    progress_bar: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("total_frames", "frames_per_batch", "epochs", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.minibatch_size is not None and self.minibatch_size < 1:
+            raise ValueError(f"minibatch_size must be >= 1 or null, got {self.minibatch_size}")
+
+
+def loss_total(loss_td: TensorDictBase) -> torch.Tensor:
+    """Sum of every ``loss_*`` entry (the contract's convention)."""
+    return sum(v for k, v in loss_td.items() if k.startswith("loss_"))
+
+
+def evaluate(
+    env: EnvBase, policy: Callable, *, max_steps: int, min_episodes: int = 1
+) -> dict[str, float]:
+    """Deterministic rollouts (mode of every distribution); mean return and length of finished
+    episodes. Rolls ``max_steps`` steps at a time until ``min_episodes`` have finished (at most
+    ``min_episodes`` rounds); if none finished, reports the partial return of the rollout."""
+    returns, lengths = [], []
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(max(min_episodes, 1)):
+            td = env.rollout(max_steps, policy, break_when_any_done=False)
+            done = td.get(("next", "done")).squeeze(-1)
+            returns.append(td.get(("next", "episode_reward")).squeeze(-1)[done])
+            lengths.append(td.get(("next", "step_count")).squeeze(-1)[done].float())
+            if sum(len(r) for r in returns) >= min_episodes:
+                break
+    finished = torch.cat(returns)
+    if len(finished) == 0:
+        partial = td.get(("next", "episode_reward"))[..., -1, :].mean().item()
+        return {"eval/episode_return": partial, "eval/episodes": 0.0}
+    return {
+        "eval/episode_return": finished.mean().item(),
+        "eval/episode_length": torch.cat(lengths).mean().item(),
+        "eval/episodes": float(len(finished)),
+    }
+
+
+class Trainer:
+    """Owns the optimiser, counters and schedule of one run; see :meth:`train`."""
+
+    def __init__(
+        self,
+        env: EnvBase,
+        algorithm: Algorithm,
+        schedule: StageSchedule,
+        settings: TrainSettings,
+        *,
+        run_dir: str | Path,
+        eval_env: EnvBase | None = None,
+        logger: Logger | None = None,
+        config: dict[str, Any] | None = None,
+        compat: dict[str, Any] | None = None,
+    ) -> None:
+        if algorithm.agent is None and len(schedule.stages) > 1:
+            raise ValueError(
+                f"algorithm {algorithm.name!r} has no option agent, so it cannot run the "
+                f"{len(schedule.stages)}-stage schedule; use stage=single"
+            )
+        self.env, self.eval_env, self.algorithm = env, eval_env, algorithm
+        self.schedule, self.settings, self.logger = schedule, settings, logger
+        self.run_dir = Path(run_dir)
+        self.config, self.compat = config or {}, compat or {}
+        self.optimizer = torch.optim.Adam(algorithm.param_groups)
+        self.frames = self.episodes = self.iteration = 0
+        self.last_metrics: dict[str, float] = {}
+        self._pending: dict[str, Any] | None = None  # RNG/env state applied after collector init
+        self._apply_stage()
+
+    # ------------------------------------------------------------------ the loop
+    def train(self) -> dict[str, float]:
+        """Run until ``total_frames`` (or ``max_iterations``); return the last metrics."""
+        s = self.settings
+        collector = self._make_collector()
+        bar = tqdm(total=s.total_frames, initial=self.frames, disable=not s.progress_bar)
+        start_iteration = self.iteration
+        for batch in collector:
+            self.iteration += 1
+            self.frames += batch.numel()
+            metrics = self.learn(batch)
+            metrics |= self.batch_metrics(batch)
+            self.episodes += int(metrics.get("episodes", 0))
+            if self.schedule.update(self.frames, self.episodes, metrics):
+                self._apply_stage()
+            if s.eval_every and self.iteration % s.eval_every == 0:
+                metrics |= self.evaluate()
+            metrics |= {"stage": float(self.schedule.index), "episodes_total": self.episodes}
+            log_scalars(self.logger, metrics, step=self.frames)
+            self.last_metrics = metrics
+            bar.update(batch.numel())
+            bar.set_postfix(
+                ret=f"{metrics.get('episode_return', float('nan')):.3g}",
+                stage=self.schedule.current.name,
+            )
+            if self.iteration % s.checkpoint_every == 0:
+                self.save()
+            if s.max_iterations and self.iteration - start_iteration >= s.max_iterations:
+                break
+        bar.close()
+        collector.shutdown()
+        self.save()
+        return self.last_metrics
+
+    def learn(self, batch: TensorDictBase) -> dict[str, float]:
+        """Advantages on the batch, then ``epochs`` passes of shuffled minibatches."""
+        s = self.settings
+        with torch.no_grad():
+            self.algorithm.advantage(batch)
+        flat = batch.reshape(-1)
+        size = s.minibatch_size or flat.numel()
+        params = [p for g in self.optimizer.param_groups for p in g["params"]]
+        sums: dict[str, float] = {}
+        steps = 0
+        for _ in range(s.epochs):
+            for index in torch.randperm(flat.numel()).split(size):
+                loss_td = self.algorithm.loss(flat[index])
+                self.optimizer.zero_grad(set_to_none=True)
+                loss_total(loss_td).backward()
+                if s.max_grad_norm is not None:
+                    torch.nn.utils.clip_grad_norm_(params, s.max_grad_norm)
+                self.optimizer.step()
+                for key, value in loss_td.items():
+                    if value.numel() == 1:
+                        sums[key] = sums.get(key, 0.0) + value.detach().item()
+                steps += 1
+        return {f"train/{k}": v / steps for k, v in sums.items()}
+
+    def batch_metrics(self, batch: TensorDictBase) -> dict[str, float]:
+        """Episode stats, option diagnostics and env task metrics of one batch."""
+        metrics = episode_stats(batch)
+        if self.algorithm.n_options is not None:
+            metrics |= option_stats(batch, self.algorithm.n_options)
+        return metrics | task_metrics(self.env, batch)
+
+    def evaluate(self) -> dict[str, float]:
+        """Deterministic evaluation on the eval env, on the training env's current task."""
+        if self.eval_env is None:
+            return {}
+        restore_task_state(self.eval_env, collect_task_state(self.env))
+        self.eval_env.set_seed(self.settings.eval_seed)
+        return evaluate(
+            self.eval_env,
+            self.algorithm.policy,
+            max_steps=self.settings.eval_max_steps,
+            min_episodes=self.settings.eval_episodes,
+        )
+
+    # ------------------------------------------------------------------ machinery
+    def _apply_stage(self) -> None:
+        if self.algorithm.agent is not None:
+            self.schedule.apply(self.algorithm.agent)
+
+    def _make_collector(self) -> Collector:
+        s = self.settings
+        remaining = s.total_frames - self.frames
+        if remaining < s.frames_per_batch:
+            raise ValueError(
+                f"nothing left to train: {self.frames} of total_frames={s.total_frames} done "
+                f"(frames_per_batch={s.frames_per_batch}); raise total_frames to continue"
+            )
+        collector = Collector(
+            self.env,
+            self.algorithm.policy,
+            frames_per_batch=s.frames_per_batch,
+            total_frames=remaining,
+            reset_at_each_iter=s.reset_at_each_iter,
+        )
+        if self._pending is not None:
+            set_rng_state(self._pending["rng"])
+            restore_task_state(self.env, self._pending["env_task_state"])
+            self._pending = None
+        return collector
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.algorithm.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "schedule": self.schedule.state_dict(),
+            "counters": {
+                "frames": self.frames,
+                "episodes": self.episodes,
+                "iteration": self.iteration,
+            },
+            "rng": rng_state(),
+            "env_task_state": collect_task_state(self.env),
+            "logger": self.logger.state_dict() if hasattr(self.logger, "state_dict") else None,
+            "config": self.config,
+            "compat": self.compat,
+            "algorithm": self.algorithm.name,
+        }
+
+    def save(self) -> Path:
+        """Write ``checkpoints/last.pt`` atomically (and a numbered copy every ``keep_every``)."""
+        state = self.state_dict()
+        directory = self.run_dir / "checkpoints"
+        path = save_checkpoint(directory / "last.pt", state)
+        keep = self.settings.keep_every
+        if keep and self.iteration % keep == 0:
+            save_checkpoint(directory / f"iter_{self.iteration:06d}.pt", state)
+        (self.run_dir / "last_metrics.json").write_text(json.dumps(self.last_metrics, indent=2))
+        return path
+
+    def load(self, path: str | Path) -> None:
+        """Resume from a checkpoint file written by :meth:`save`."""
+        self.load_state_dict(load_checkpoint(path, CHECKPOINT_SECTIONS), source=path)
+
+    def load_state_dict(self, state: dict[str, Any], source: str | Path = "<state>") -> None:
+        """Resume from a loaded checkpoint; clear errors (naming ``source``) if it does not fit."""
+        path = source
+        if state.get("algorithm") != self.algorithm.name:
+            raise CheckpointError(
+                f"checkpoint {path} was written by algorithm {state.get('algorithm')!r}, this run "
+                f"uses {self.algorithm.name!r}; resume with the same algo config"
+            )
+        if state.get("compat") and self.compat and state["compat"] != self.compat:
+            raise CheckpointError(
+                f"checkpoint {path} was trained on {state['compat']} but this run has "
+                f"{self.compat}; resume with the same env config"
+            )
+        try:
+            self.algorithm.model.load_state_dict(state["model"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.schedule.load_state_dict(state["schedule"])
+        except (RuntimeError, ValueError, KeyError) as err:
+            raise CheckpointError(
+                f"checkpoint {path} does not fit this configuration ({err}); resume with the "
+                "config the run was started with"
+            ) from err
+        counters = state["counters"]
+        self.frames, self.episodes = counters["frames"], counters["episodes"]
+        self.iteration = counters["iteration"]
+        self._pending = {"rng": state["rng"], "env_task_state": state["env_task_state"]}
+        self._apply_stage()
+        log.info("resumed %s at %d frames, stage %s", path, self.frames, self.schedule.current.name)
