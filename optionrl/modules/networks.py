@@ -6,7 +6,8 @@ Two parameterisations (DESIGN.md §4, paper Sec. IV-C):
   row of an option feature table (the paper feeds the frequency ratio K_f of the option):
   ``f(s, w) = MLP([s, e(w)])``.
 * ``"per_option_heads"`` — a shared trunk and one linear head per option:
-  ``f(s, w) = W_w h(s) + b_w`` with ``h = MLP_trunk(s)``.
+  ``f(s, w) = W_w h(s) + b_w`` with ``h = MLP_trunk(s)``; with ``hidden=()`` there is no trunk
+  (``h(s) = s``), which for a one-hot state is the tabular option-critic of Bacon et al. 2017.
 """
 
 from __future__ import annotations
@@ -120,8 +121,6 @@ class OptionConditionedMLP(nn.Module):
                 "option_features are only used by parameterisation='shared'; "
                 "per_option_heads has one head per option and needs no option input"
             )
-        if len(hidden) == 0 and parameterisation == "per_option_heads":
-            raise ValueError("per_option_heads needs at least one hidden layer for the trunk")
         self.obs_dim = obs_dim
         self.n_options = n_options
         self.out_dim = out_dim
@@ -129,10 +128,14 @@ class OptionConditionedMLP(nn.Module):
         if parameterisation == "shared":
             self.encoding = OptionEncoding(n_options, option_features)
             self.body = make_mlp(obs_dim + self.encoding.dim, out_dim, hidden, activation)
-        else:
-            self.body = make_mlp(obs_dim, hidden[-1], hidden[:-1], activation)
-            self.trunk_activation = activation()
+        elif hidden:
+            self.body = nn.Sequential(
+                make_mlp(obs_dim, hidden[-1], hidden[:-1], activation), activation()
+            )
             self.heads = nn.Linear(hidden[-1], out_dim * n_options)
+        else:
+            self.body = nn.Identity()
+            self.heads = nn.Linear(obs_dim, out_dim * n_options)
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         *observations, option = inputs
@@ -142,7 +145,7 @@ class OptionConditionedMLP(nn.Module):
             code = code.expand(*obs.shape[:-1], code.shape[-1])
             return self.body(torch.cat([obs, code], -1))
         check_option_index(option, self.n_options)
-        out = self.heads(self.trunk_activation(self.body(obs)))
+        out = self.heads(self.body(obs))
         out = out.unflatten(-1, (self.n_options, self.out_dim))
         index = option.reshape(*option.shape, 1, 1).expand(*out.shape[:-2], 1, self.out_dim)
         return out.gather(-2, index).squeeze(-2)

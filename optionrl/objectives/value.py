@@ -13,7 +13,8 @@ With Q = Q_Omega, beta, pi_Omega evaluated with the current networks (no gradien
 A truncated (done, not terminated) step still bootstraps from U(s_{t+1}, w_t), where s_{t+1}
 is the ``("next", obs)`` entry. The recursion uses TorchRL's
 ``vec_generalized_advantage_estimate`` with ``state_value = Q(s_t, w_t)`` and
-``next_state_value = U(s_{t+1}, w_t)``; with one option and beta = 0 it is TorchRL's GAE exactly.
+``next_state_value = U(s_{t+1}, w_t)`` (the loop form when lmbda = 0); with one option it
+is TorchRL's GAE exactly (V = Q, so U = Q for any beta).
 Input: a tensordict whose last batch dimension is time (TorchRL collector layout).
 """
 
@@ -26,7 +27,10 @@ from typing import Literal
 import torch
 from tensordict import TensorDictBase
 from torch import nn
-from torchrl.objectives.value.functional import vec_generalized_advantage_estimate
+from torchrl.objectives.value.functional import (
+    generalized_advantage_estimate,
+    vec_generalized_advantage_estimate,
+)
 
 from optionrl import keys
 from optionrl.modules.critic import OptionValueCritic
@@ -171,7 +175,11 @@ class OptionGAE(nn.Module):
             )
         done = next_td.get(tk.done)
         terminated = next_td.get(tk.terminated)
-        advantage, value_target = vec_generalized_advantage_estimate(
+        # the vectorised form fails for lmbda = 0 in torchrl 0.15; the loop form handles it
+        gae = (
+            vec_generalized_advantage_estimate if self.lmbda > 0 else generalized_advantage_estimate
+        )
+        advantage, value_target = gae(
             self.gamma,
             self.lmbda,
             q_taken.unsqueeze(-1),
