@@ -1,0 +1,33 @@
+"""dm_control / MuJoCo soft snake driven by a Matsuoka CPG (paper Sec. II-IV, DESIGN.md §5).
+
+- :class:`SnakeConfig`: every physical and timing parameter (calibrated defaults).
+- :func:`build_mjcf` / :func:`build_model`: the programmatic MJCF model.
+- :class:`SnakeSim`: the shared batched core (CPG actuation, physics, sensors, divergence).
+- :class:`ForwardLocomotion` / :class:`SnakeTask`: batched task hooks used by both faces.
+- :func:`load` / :class:`OpenLoopLocomotion`: the dm_control face.
+- :class:`SnakeEnv`: the batched TorchRL face.
+"""
+
+from envs.snake.actuation import CpgDrive, chamber_commands
+from envs.snake.config import SnakeConfig
+from envs.snake.model import SnakeLayout, build_mjcf, build_model
+from envs.snake.simulator import SnakeSim
+from envs.snake.suite import OpenLoopLocomotion, SnakePhysics, load
+from envs.snake.tasks import ForwardLocomotion, SnakeTask
+from envs.snake.torchrl_env import SnakeEnv
+
+__all__ = [
+    "CpgDrive",
+    "ForwardLocomotion",
+    "OpenLoopLocomotion",
+    "SnakeConfig",
+    "SnakeEnv",
+    "SnakeLayout",
+    "SnakePhysics",
+    "SnakeSim",
+    "SnakeTask",
+    "build_mjcf",
+    "build_model",
+    "chamber_commands",
+    "load",
+]

@@ -71,7 +71,7 @@ def build_mjcf(config: SnakeConfig) -> mjcf.RootElement:
                 "joint",
                 name=f"bend{i}_{k}",
                 type="hinge",
-                axis=[0, 0, 1],
+                axis=[0, 0, -1],
                 stiffness=stiffness,
                 damping=damping,
             )
