@@ -117,7 +117,7 @@ def compat_signature(cfg: DictConfig, env: EnvBase) -> dict[str, Any]:
     action = env_action_spec(env, action_key)
     return {
         "observation_shapes": observation_shapes(env, list(cfg.env.observation_keys)),
-        "action_shape": tuple(action.shape[len(env.batch_size) :]),
+        "action_shape": tuple(action.shape),
         "action_key": action_key,
         "n_options": n_options_of(cfg),
     }

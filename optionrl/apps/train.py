@@ -34,7 +34,7 @@ from optionrl.train.trainer import CHECKPOINT_SECTIONS, Trainer
 
 def seed_everything(seed: int) -> None:
     random.seed(seed)
-    np.random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 - third-party code draws from the global generator
     torch.manual_seed(seed)
 
 

@@ -64,8 +64,9 @@ def observation_shapes(env: EnvBase, observation_keys: Sequence[str]) -> dict[st
 
 
 def env_action_spec(env: EnvBase, action_key: str) -> TensorSpec:
-    """The env's action spec at ``action_key`` (the snake's action is a Composite)."""
-    spec = env.full_action_spec
+    """The env's per-env (unbatched) action spec at ``action_key`` (the snake's action is a
+    Composite of several keys)."""
+    spec = env.full_action_spec_unbatched
     if action_key not in spec.keys(True):
         raise ValueError(
             f"action key {action_key!r} is not in the env's action spec "
@@ -90,7 +91,7 @@ def check_env_matches(
                 f"{tuple(env_obs[key])} but the policy expects {tuple(expected_obs[key])}; "
                 "use the env config the policy was trained with"
             )
-    env_action = tuple(env_action_spec(env, action_key).shape[len(env.batch_size) :])
+    env_action = tuple(env_action_spec(env, action_key).shape)
     if env_action != tuple(expected_action):
         raise ValueError(
             f"action shape mismatch: the env takes actions of shape {env_action} but the policy "
@@ -241,12 +242,12 @@ def build_ppo_algorithm(
 
 def check_policy_on_env(env: EnvBase, policy: nn.Module, action_key: str = "action") -> None:
     """Run the policy once on a reset of ``env``; the action shape must match the env's spec."""
-    spec = env_action_spec(env, action_key)
+    expected = (*env.batch_size, *env_action_spec(env, action_key).shape)
     with torch.no_grad():
         td = policy(env.reset())
     action = td.get(action_key)
-    if action.shape != spec.shape:
+    if tuple(action.shape) != expected:
         raise ValueError(
             f"action shape mismatch: the policy outputs {tuple(action.shape)} for {action_key!r} "
-            f"but the env expects {tuple(spec.shape)}; check the env's action spec and the policy"
+            f"but the env expects {expected}; check the env's action spec and the policy"
         )

@@ -1,7 +1,8 @@
 """Checkpoints: atomic writes, RNG state capture, and clear errors for bad files.
 
 A checkpoint is one ``torch.save`` file holding a dict with at least ``format_version`` and the
-sections written by the trainer (model, optimiser, stage schedule, counters, RNG and env task state).
+sections written by the trainer (model, optimiser, stage schedule, counters, RNG and env task
+state).
 Writes go to ``<path>.tmp`` first and are renamed over ``path`` (atomic on POSIX), so a run killed
 mid-write leaves the previous checkpoint intact.
 """
@@ -27,7 +28,7 @@ def rng_state() -> dict[str, Any]:
     """RNG states of python ``random``, numpy's global generator and torch (CPU)."""
     return {
         "python": random.getstate(),
-        "numpy": np.random.get_state(),
+        "numpy": np.random.get_state(),  # noqa: NPY002 - global state used by libraries
         "torch": torch.get_rng_state(),
     }
 
@@ -35,7 +36,7 @@ def rng_state() -> dict[str, Any]:
 def set_rng_state(state: dict[str, Any]) -> None:
     """Restore what :func:`rng_state` returned."""
     random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+    np.random.set_state(state["numpy"])  # noqa: NPY002
     torch.set_rng_state(state["torch"])
 
 

@@ -1,4 +1,4 @@
-"""Logger setup from config, on top of TorchRL's ``get_logger`` (csv, tensorboard, wandb, mlflow)."""
+"""Logger setup from config on top of TorchRL's ``get_logger`` (csv, tensorboard, wandb, mlflow)."""
 
 from __future__ import annotations
 

@@ -32,39 +32,47 @@ def env_stack(env: Any) -> Iterator[tuple[str, Any]]:
         for path, obj in env_stack(env.base_env):
             yield f"base.{path}", obj
     elif isinstance(env, SerialEnv) and not isinstance(env, ParallelEnv):
-        for i, sub in enumerate(getattr(env, "_envs", []) or []):
+        for i, sub in enumerate(env.__dict__.get("_envs") or []):
             for path, obj in env_stack(sub):
                 yield f"sub{i}.{path}", obj
 
 
+def hook(obj: Any, name: str) -> Any | None:
+    """The bound method ``name`` if ``obj``'s class defines it, else None.
+
+    Looked up on the class: ``TransformedEnv`` and batched envs forward unknown attributes to
+    their base envs, so ``hasattr`` would find each hook several times.
+    """
+    return getattr(obj, name) if callable(getattr(type(obj), name, None)) else None
+
+
 def collect_task_state(env: EnvBase) -> dict[str, Any]:
     """``{path: obj.task_state()}`` for every object in the stack that has the hook."""
-    return {path: obj.task_state() for path, obj in env_stack(env) if hasattr(obj, "task_state")}
+    return {path: h() for path, obj in env_stack(env) if (h := hook(obj, "task_state"))}
 
 
 def restore_task_state(env: EnvBase, state: dict[str, Any]) -> None:
     """Inverse of :func:`collect_task_state`; a mismatch of hook owners is a clear error."""
-    owners = {path: obj for path, obj in env_stack(env) if hasattr(obj, "load_task_state")}
+    owners = {path: h for path, obj in env_stack(env) if (h := hook(obj, "load_task_state"))}
     if set(owners) != set(state):
         raise ValueError(
             f"env task state in the checkpoint belongs to {sorted(state)} but the configured env "
             f"has task hooks at {sorted(owners)}; resume with the same env config"
         )
     for path, sub_state in state.items():
-        owners[path].load_task_state(sub_state)
+        owners[path](sub_state)
 
 
 def task_metrics(env: EnvBase, batch: TensorDictBase | None = None) -> dict[str, float]:
     """Scalars from ``metrics()`` hooks (mean over sub-envs) and ``task_*`` batch entries."""
     values: dict[str, list[float]] = {}
     for _, obj in env_stack(env):
-        metrics = getattr(obj, "metrics", None)
-        if callable(metrics):
+        metrics = hook(obj, "metrics")
+        if metrics is not None:
             for name, value in metrics().items():
                 values.setdefault(name, []).append(float(value))
     if batch is not None:
         for key in batch.keys(include_nested=True, leaves_only=True):
-            leaf = key if isinstance(key, str) else key[-1]
-            if leaf.startswith("task_") and (isinstance(key, str) or key[0] == "next"):
-                values.setdefault(leaf, []).append(batch.get(key).float().mean().item())
+            if isinstance(key, tuple) and key[0] == "next" and key[-1].startswith("task_"):
+                values.setdefault(key[-1], []).append(batch.get(key).float().mean().item())
     return {name: sum(v) / len(v) for name, v in values.items()}

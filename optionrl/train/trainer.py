@@ -1,4 +1,4 @@
-"""The training loop: collect -> advantage -> epochs of minibatches -> log -> evaluate -> checkpoint.
+"""Training loop: collect -> advantage -> epochs of minibatches -> log -> evaluate -> checkpoint.
 
 :meth:`Trainer.train` is the readable loop; everything else is machinery behind named methods.
 Resuming (:meth:`Trainer.load`) restores model, optimiser, stage schedule, counters, RNG states,
@@ -226,6 +226,7 @@ class Trainer:
             frames_per_batch=s.frames_per_batch,
             total_frames=remaining,
             reset_at_each_iter=s.reset_at_each_iter,
+            auto_register_policy_transforms=False,  # the apps add the option transforms
         )
         if self._pending is not None:
             set_rng_state(self._pending["rng"])
