@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.cpg.network import MatsuokaNetwork
+from envs.cpg.network import MatsuokaNetwork, whole_steps
 from envs.cpg.params import MatsuokaParams
 
 
@@ -14,24 +14,28 @@ def simulate(
     kf: np.ndarray | float,
     duration: float,
     dt: float = 0.005,
+    sample_dt: float | None = None,
     raw: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Run a fresh :class:`MatsuokaNetwork` from its default state with constant inputs.
+    """Run a fresh :class:`MatsuokaNetwork` (step ``dt``) from its default state, constant inputs.
 
     ``tonic`` is (B, 2n) in eq. (bvec) order. Returns sample times (T+1,) starting at 0 and
-    psi of shape (T+1, B, n), sampled every ``dt`` (unclipped ``A (z^e - z^f)`` if ``raw``).
+    psi of shape (T+1, B, n), sampled every ``sample_dt`` (default ``dt``; a multiple of ``dt``
+    that divides ``duration``), unclipped ``A (z^e - z^f)`` if ``raw``.
     """
     tonic = np.asarray(tonic, dtype=np.float64)
     if tonic.ndim != 2:
         raise ValueError(f"tonic must have shape (B, 2n), got {tonic.shape}.")
     net = MatsuokaNetwork(params, tonic.shape[0], dt)
-    n_steps = net.steps_for(duration)
+    sample_dt = dt if sample_dt is None else sample_dt
+    net.steps_for(sample_dt)
+    n_samples = whole_steps(duration, sample_dt)
     read = net.raw_output if raw else net.output
     trace = [read()]
-    for _ in range(n_steps):
-        net.advance(tonic, kf, dt)
+    for _ in range(n_samples):
+        net.advance(tonic, kf, sample_dt)
         trace.append(read())
-    return np.arange(n_steps + 1) * dt, np.stack(trace)
+    return np.arange(n_samples + 1) * sample_dt, np.stack(trace)
 
 
 def upward_crossings(t: np.ndarray, x: np.ndarray, level: float) -> np.ndarray:

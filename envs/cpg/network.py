@@ -13,6 +13,17 @@ from envs.cpg.params import MatsuokaParams
 _DEFAULT_X_EXTENSOR = 0.1
 
 
+def whole_steps(duration: float, step: float) -> int:
+    """``duration / step`` as a positive int; ValueError if it is not a whole number."""
+    steps = round(duration / step) if math.isfinite(duration) else -1
+    if steps < 1 or abs(steps * step - duration) > 1e-9 * max(1.0, abs(duration)):
+        raise ValueError(
+            f"duration must be a positive integer multiple of dt={step}, got {duration}; "
+            "choose a control interval that is a whole number of CPG steps."
+        )
+    return steps
+
+
 def chain_coupling_matrix(params: MatsuokaParams) -> np.ndarray:
     """Nearest-neighbour inhibition weights ``W[i, j]`` = weight of the inhibition from j into i.
 
@@ -209,13 +220,8 @@ class MatsuokaNetwork:
         return self.params.amplitude * (z[:, 0, :] - z[:, 1, :])
 
     def steps_for(self, duration: float) -> int:
-        steps = round(duration / self.dt) if math.isfinite(duration) else -1
-        if steps < 1 or abs(steps * self.dt - duration) > 1e-9 * max(1.0, abs(duration)):
-            raise ValueError(
-                f"duration must be a positive integer multiple of dt={self.dt}, got {duration}; "
-                "choose a control interval that is a whole number of CPG steps."
-            )
-        return steps
+        """Number of RK4 steps of ``dt`` in ``duration`` (error if not a whole number)."""
+        return whole_steps(duration, self.dt)
 
     def _check_tonic(self, tonic: np.ndarray, batch: int) -> np.ndarray:
         """Validate (B, 2n) tonic inputs and return them as ``[u^e, u^f]`` blocks, shape (B, 2n)."""
