@@ -20,14 +20,23 @@ from collections.abc import Iterator
 from typing import Any
 
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs import Compose, EnvBase, ParallelEnv, SerialEnv, Transform, TransformedEnv
+
+
+def flat_transforms(transform: Transform) -> Iterator[Transform]:
+    """The leaf transforms of a (possibly nested) ``Compose``, in order."""
+    if isinstance(transform, Compose):
+        for t in transform.transforms:
+            yield from flat_transforms(t)
+    else:
+        yield transform
 
 
 def env_stack(env: Any) -> Iterator[tuple[str, Any]]:
     """Yield ``(path, object)`` for the env, its base envs, transforms and serial sub-envs."""
     yield "env", env
     if isinstance(env, TransformedEnv):
-        for i, transform in enumerate(env.transform):
+        for i, transform in enumerate(flat_transforms(env.transform)):
             yield f"transform{i}", transform
         for path, obj in env_stack(env.base_env):
             yield f"base.{path}", obj

@@ -1,0 +1,146 @@
+"""Trainer building blocks: checkpoints, diagnostics, task hooks."""
+
+import random
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs import SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs.transforms import Transform
+
+from envs.four_rooms import FourRoomsEnv
+from optionrl.train.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from optionrl.train.diagnostics import episode_stats, option_stats
+from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
+
+
+# ---------------------------------------------------------------- checkpoints
+def test_checkpoint_round_trip_is_atomic(tmp_path):
+    path = save_checkpoint(tmp_path / "ck" / "last.pt", {"model": {"w": torch.arange(3)}})
+    assert path.is_file() and not list(path.parent.glob("*.tmp"))
+    state = load_checkpoint(path, required=("model",))
+    assert torch.equal(state["model"]["w"], torch.arange(3))
+
+
+def test_corrupt_checkpoint_names_the_file(tmp_path):
+    path = save_checkpoint(tmp_path / "last.pt", {"model": {"w": torch.randn(100)}})
+    path.write_bytes(path.read_bytes()[:50])  # truncated, like a killed copy
+    with pytest.raises(CheckpointError, match=r"last\.pt is corrupt"):
+        load_checkpoint(path)
+
+
+def test_checkpoint_errors(tmp_path):
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "nope.pt")
+    torch.save({"weights": 1}, tmp_path / "foreign.pt")
+    with pytest.raises(CheckpointError, match="not an optionrl checkpoint"):
+        load_checkpoint(tmp_path / "foreign.pt")
+    torch.save({"format_version": 99}, tmp_path / "future.pt")
+    with pytest.raises(CheckpointError, match="format version 99"):
+        load_checkpoint(tmp_path / "future.pt")
+    save_checkpoint(tmp_path / "partial.pt", {"model": {}})
+    with pytest.raises(CheckpointError, match=r"lacks sections \['optimizer'\]"):
+        load_checkpoint(tmp_path / "partial.pt", required=("model", "optimizer"))
+
+
+def test_rng_state_round_trip():
+    state = rng_state()
+    a = (random.random(), np.random.rand(), torch.rand(1).item())  # noqa: NPY002
+    set_rng_state(state)
+    b = (random.random(), np.random.rand(), torch.rand(1).item())  # noqa: NPY002
+    assert a == b
+
+
+# ---------------------------------------------------------------- diagnostics
+def make_option_batch() -> TensorDict:
+    # env 0: starts at t=0 (is_init), t=2 (termination), t=4 (is_init) -> 3 segments
+    # env 1: no start inside the batch except a termination at t=3 -> 2 segments (one cut)
+    is_init = torch.tensor([[1, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 0]], dtype=torch.bool)
+    termination = torch.tensor([[0, 0, 1, 0, 0, 0], [0, 0, 0, 1, 0, 0]], dtype=torch.bool)
+    option = torch.tensor([[0, 0, 1, 1, 1, 1], [2, 2, 2, 0, 0, 0]])
+    return TensorDict(
+        {"is_init": is_init.unsqueeze(-1), "termination": termination, "option": option},
+        batch_size=[2, 6],
+    )
+
+
+def test_option_stats_hand_computed():
+    stats = option_stats(make_option_batch(), n_options=3)
+    assert stats["option_usage/0"] == pytest.approx(5 / 12)
+    assert stats["option_usage/1"] == pytest.approx(4 / 12)
+    assert stats["option_usage/2"] == pytest.approx(3 / 12)
+    assert stats["termination_rate"] == pytest.approx(2 / 10)  # 10 non-init steps
+    assert stats["option_duration"] == pytest.approx(12 / 5)
+
+
+def test_episode_stats_reads_finished_episodes_only():
+    done = torch.tensor([[0, 1, 0, 1], [0, 0, 0, 0]], dtype=torch.bool).unsqueeze(-1)
+    batch = TensorDict(
+        {
+            "next": {
+                "done": done,
+                "episode_reward": torch.tensor([[1.0, 3.0, 0.5, 5.0], [9.0] * 4]).unsqueeze(-1),
+                "step_count": torch.tensor([[1, 2, 1, 2], [7, 8, 9, 10]]).unsqueeze(-1),
+            }
+        },
+        batch_size=[2, 4],
+    )
+    assert episode_stats(batch) == {"episodes": 2.0, "episode_return": 4.0, "episode_length": 2.0}
+    batch["next", "done"] = torch.zeros_like(done)
+    assert episode_stats(batch) == {}
+
+
+# ---------------------------------------------------------------- task hooks
+class LevelTransform(Transform):
+    """A transform carrying task state (like a curriculum level)."""
+
+    def __init__(self):
+        super().__init__()
+        self.level = 0
+
+    def task_state(self):
+        return {"level": self.level}
+
+    def load_task_state(self, state):
+        self.level = state["level"]
+
+    def metrics(self):
+        return {"task_level": float(self.level)}
+
+
+def test_task_state_of_transformed_env_round_trips():
+    env = TransformedEnv(
+        FourRoomsEnv(batch_size=2, goal_change_every=1, max_steps=2), LevelTransform()
+    )
+    env.rollout(5, break_when_any_done=False)
+    env.transform.level = 3
+    state = collect_task_state(env)
+    assert set(state) == {"transform0", "base.env"}  # found once each despite attr forwarding
+    other = TransformedEnv(FourRoomsEnv(batch_size=2), LevelTransform())
+    restore_task_state(other, state)
+    assert other.transform.level == 3 and other.base_env.goal == env.base_env.goal
+    with pytest.raises(ValueError, match="same env config"):
+        restore_task_state(FourRoomsEnv(batch_size=2), state)
+
+
+def test_task_state_reaches_serial_sub_envs():
+    env = SerialEnv(2, lambda: FourRoomsEnv(batch_size=1, max_steps=1, goal_change_every=None))
+    env.rollout(3, break_when_any_done=False)
+    state = collect_task_state(env)
+    assert sorted(state) == ["sub0.env", "sub1.env"]
+    assert state["sub0.env"]["episodes_finished"] == 3
+    env.close()
+
+
+def test_task_metrics_from_hooks_and_batch_keys():
+    env = TransformedEnv(FourRoomsEnv(batch_size=1), StepCounter())
+    batch = TensorDict({"next": {"task_level": torch.tensor([[1.0], [3.0]])}}, batch_size=[2])
+    metrics = task_metrics(env, batch)
+    assert metrics == {"task_goal": 62.0, "task_episodes": 0.0, "task_level": 2.0}
