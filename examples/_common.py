@@ -1,0 +1,102 @@
+"""Shared helpers of the figure scripts in ``examples/``: CLI, figure and metrics IO, and the
+locomotion measurements on sampled trajectories (paper Sec. IV)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from envs.cpg import MatsuokaParams
+from envs.cpg.analysis import oscillation_period, simulate
+from envs.snake import SnakeSim
+
+DPI = 150
+
+
+def make_parser(name: str, description: str) -> argparse.ArgumentParser:
+    """Parser with the options every figure script shares: ``--out`` and ``--quick``."""
+    parser = argparse.ArgumentParser(prog=f"{name}.py", description=description)
+    parser.add_argument("--out", type=Path, default=Path("outputs") / name, help="output directory")
+    parser.add_argument("--quick", action="store_true", help="tiny run (seconds) for smoke tests")
+    return parser
+
+
+def save_figure(fig: plt.Figure, path: Path) -> None:
+    """Write ``fig`` as a PNG at :data:`DPI` with a tight layout and close it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
+    """Write ``metrics`` as indented JSON (non-finite floats become null)."""
+
+    def clean(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [clean(v) for v in value]
+        if isinstance(value, np.generic):
+            value = value.item()
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        return value
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(clean(metrics), indent=2) + "\n")
+
+
+def cpg_period(params: MatsuokaParams, kf: float = 1.0, duration: float = 20.0) -> float:
+    """Oscillation period (s) of psi_1 with all tonic inputs 1, measured on the second half of
+    a ``duration``-second run of eq. (1). Eq. (1) rescales time by K_f, so the period at any
+    other K_f is K_f times the period at K_f = 1 (DESIGN.md §4)."""
+    t, psi = simulate(params, np.ones((1, 2 * params.n_oscillators)), kf, duration)
+    late = t >= 0.5 * duration
+    period = oscillation_period(t[late], psi[late, 0, 0])
+    if not math.isfinite(period):
+        raise ValueError(f"the CPG does not oscillate at K_f = {kf} with params {params}.")
+    return period
+
+
+def centre_of_mass_xy(sim: SnakeSim) -> np.ndarray:
+    """Planar centre of mass of each whole snake, (B, 2): MuJoCo's ``subtree_com`` of the world
+    body (the snake is the only moving body in the model)."""
+    return np.stack([d.subtree_com[0, :2] for d in sim.datas])
+
+
+def whole_period_velocity(
+    t: np.ndarray, x: np.ndarray, start: float, window: float, period: np.ndarray | float
+) -> np.ndarray:
+    """Average velocity of the positions ``x`` (T, B) over whole CPG periods.
+
+    For sample b with period P_b the window is [start, start + N_b P_b] with
+    N_b = floor(window / P_b), so the undulation averages out exactly:
+    v_b = (x_b(start + N_b P_b) - x_b(start)) / (N_b P_b), positions linearly interpolated.
+    """
+    period = np.broadcast_to(np.asarray(period, dtype=np.float64), (x.shape[1],))
+    if np.any(period <= 0) or np.any(period > window):
+        raise ValueError(
+            f"every period must lie in (0, window={window}] s, got {period.min()}..{period.max()};"
+            " use a longer --window."
+        )
+    if start < t[0] or start + window > t[-1] + 1e-9:
+        raise ValueError(
+            f"window [{start}, {start + window}] s is outside the trajectory [{t[0]}, {t[-1]}] s."
+        )
+    span = np.floor(window / period + 1e-9) * period
+    out = np.empty(x.shape[1])
+    for b in range(x.shape[1]):
+        x0, x1 = np.interp([start, start + span[b]], t, x[:, b])
+        out[b] = (x1 - x0) / span[b]
+    return out
