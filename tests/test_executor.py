@@ -1,0 +1,128 @@
+"""OptionExecutor in real TorchRL rollouts: a Collector over a SerialEnv of a tiny custom env.
+
+Checks option persistence (w_t = w_{t-1} unless terminated or is_init), is_init at every
+episode start, no stale option across episodes, and no mixing of option state between workers.
+"""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase, SerialEnv, TransformedEnv
+
+from optionrl import make_option_transforms
+from optionrl.modules import OptionExecutor, PolicyOverOptions, build_option_agent
+
+K = 4
+
+
+class EpisodeIndexEnv(EnvBase):
+    """observation = [t, episode index mod K, episode length]; terminates after a fixed length."""
+
+    def __init__(self, episode_length: int):
+        super().__init__(batch_size=[])
+        self.episode_length = episode_length
+        self.episode = -1
+        self.t = 0
+        self.observation_spec = Composite(observation=Unbounded(shape=(3,)))
+        self.action_spec = Bounded(-1.0, 1.0, shape=(1,))
+        self.reward_spec = Unbounded(shape=(1,))
+        flag = Categorical(2, shape=(1,), dtype=torch.bool)
+        self.full_done_spec = Composite(done=flag.clone(), terminated=flag.clone())
+
+    def _obs(self) -> torch.Tensor:
+        return torch.tensor([self.t, self.episode % K, self.episode_length], dtype=torch.float32)
+
+    def _reset(self, tensordict):
+        self.episode += 1
+        self.t = 0
+        false = torch.zeros(1, dtype=torch.bool)
+        return TensorDict(observation=self._obs(), done=false, terminated=false.clone())
+
+    def _step(self, tensordict):
+        self.t += 1
+        done = torch.tensor([self.t >= self.episode_length])
+        return TensorDict(
+            observation=self._obs(), reward=torch.zeros(1), done=done, terminated=done.clone()
+        )
+
+    def _set_seed(self, seed):
+        return seed
+
+
+class EpisodeIndexOptionNet(nn.Module):
+    """pi_Omega logits that put (almost) all mass on option = episode index mod K."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return 50.0 * nn.functional.one_hot(obs[..., 1].long(), K).float()
+
+
+def _collect(executor, lengths=(3, 5), frames_per_batch=40):
+    def make(length):
+        return lambda: TransformedEnv(EpisodeIndexEnv(length), make_option_transforms(K))
+
+    env = SerialEnv(len(lengths), [make(n) for n in lengths])
+    collector = Collector(
+        env, executor, frames_per_batch=frames_per_batch, total_frames=frames_per_batch
+    )
+    batch = next(iter(collector))
+    collector.shutdown()
+    return batch
+
+
+def _agent():
+    torch.manual_seed(0)
+    return build_option_agent(3, Bounded(-1.0, 1.0, shape=(1,)), K, hidden=(16,))
+
+
+def test_option_persists_and_is_init_marks_episode_starts():
+    agent = _agent()
+    batch = _collect(agent.executor)  # [workers, time]
+    is_init = batch["is_init"].squeeze(-1)
+    done = batch["next", "done"].squeeze(-1)
+    option, prev = batch["option"], batch["prev_option"]
+    keep = ~is_init & ~batch["termination"]
+    assert torch.equal(option[keep], prev[keep])
+    assert not batch["termination"][is_init].any()
+    # is_init exactly after each done; prev_option at t+1 is w_t inside an episode
+    assert torch.equal(is_init[:, 1:], done[:, :-1])
+    assert torch.equal(prev[:, 1:][~is_init[:, 1:]], option[:, :-1][~is_init[:, 1:]])
+    assert torch.equal(batch["next", "prev_option"], option)
+    # the random beta of an untrained head gives switches inside episodes
+    assert batch["termination"].any()
+
+
+def test_no_stale_option_across_episodes_and_no_mixing_across_workers():
+    """With beta disabled and pi_Omega picking the episode index, w_t must equal each worker's
+    own episode index: a stale option or a mask taken from another worker breaks this."""
+    agent = _agent()
+    executor = OptionExecutor(
+        agent.policy, agent.termination, PolicyOverOptions(EpisodeIndexOptionNet(), K)
+    )
+    executor.termination_enabled = False
+    batch = _collect(executor, lengths=(2, 3))
+    episode_index = batch["observation"][..., 1].long()
+    assert torch.equal(batch["option"], episode_index)
+    assert not batch["termination"].any()
+    # both workers changed option at different times (different episode lengths)
+    changes = batch["option"][:, 1:] != batch["option"][:, :-1]
+    assert not torch.equal(changes[0], changes[1])
+
+
+def test_fixed_option_in_rollout():
+    agent = _agent()
+    agent.executor.fixed_option = 2
+    agent.executor.termination_enabled = False
+    batch = _collect(agent.executor)
+    assert (batch["option"] == 2).all()
+    assert (batch["option_log_prob"] == 0).all()
+    assert (batch["termination_prob"] == 0).all()
+
+
+def test_executor_needs_the_option_transforms():
+    agent = _agent()
+    td = TensorDict(observation=torch.zeros(2, 3), batch_size=[2])
+    with pytest.raises(KeyError, match="make_option_transforms"):
+        agent.executor(td)
