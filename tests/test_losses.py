@@ -8,6 +8,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from test_modules_tabular import one_hot, tabular_agent
 from torchrl.data import Bounded, Categorical
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import ClipPPOLoss
 
 from optionrl.modules import PART_NAMES, build_option_agent
@@ -195,8 +196,6 @@ def _mlp_batch(agent, n=32, obs_dim=4):
         },
         batch_size=[n],
     )
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         agent.executor(td)
     td["advantage"] = torch.randn(n, 1)
@@ -258,8 +257,6 @@ def _single_option_setup(distribution, seed=0):
         },
         batch_size=[n],
     )
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         agent.executor(td)
     # perturb the behaviour log-probs so that some ratios are clipped
