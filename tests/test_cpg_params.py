@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 from scipy.special import expit
 
-from envs.cpg import TABLE_I, MatsuokaParams, decode_action, oscillation_violation
+from envs.cpg import (
+    TABLE_I,
+    MatsuokaParams,
+    decode_action,
+    oscillation_slacks,
+    oscillation_violation,
+)
 
 
 def test_table_i_defaults() -> None:
@@ -16,6 +22,8 @@ def test_table_i_defaults() -> None:
     assert (p.tau_r, p.tau_a, p.mutual_inhibition) == (0.2888, 0.6639, 2.0935)
     assert (p.w_tail_to_head, p.w_head_to_tail, p.coupling_signal) == (8.8669, 0.7844, "y")
     assert oscillation_violation(p) is None
+    # 2.0935 - (1 + 0.2888/0.6639), 11.0355 - 2.0935, 4*0.2888*0.6639*10.0355 - 0.3751^2
+    np.testing.assert_allclose(oscillation_slacks(p), (0.65849, 8.9420, 7.55590), rtol=0, atol=5e-5)
 
 
 @pytest.mark.parametrize(

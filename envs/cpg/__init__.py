@@ -2,7 +2,12 @@
 
 from envs.cpg.decoder import decode_action
 from envs.cpg.network import MatsuokaNetwork, chain_coupling_matrix, eq1_matrix
-from envs.cpg.params import TABLE_I, MatsuokaParams, oscillation_violation
+from envs.cpg.params import (
+    TABLE_I,
+    MatsuokaParams,
+    oscillation_slacks,
+    oscillation_violation,
+)
 
 __all__ = [
     "TABLE_I",
@@ -11,5 +16,6 @@ __all__ = [
     "chain_coupling_matrix",
     "decode_action",
     "eq1_matrix",
+    "oscillation_slacks",
     "oscillation_violation",
 ]

@@ -82,28 +82,38 @@ def _require_finite(name: str, value: float) -> None:
         raise ValueError(f"{name} must be a finite real number, got {value!r}.")
 
 
-def oscillation_violation(p: MatsuokaParams) -> str | None:
-    """Describe the first violated oscillation condition, or return None if all hold.
+def oscillation_slacks(p: MatsuokaParams) -> tuple[float, float, float]:
+    """Slack of each oscillation condition; all three are > 0 exactly when the conditions hold.
 
-    Conditions: ``1 + tau_r/tau_a < a < 1 + b`` (Matsuoka 2011) and
-    ``(tau_a - tau_r)^2 < 4 tau_r tau_a b`` (paper eq. (oscilexist)).
+    ``(a - (1 + tau_r/tau_a), (1 + b) - a, 4 tau_r tau_a b - (tau_a - tau_r)^2)``: Matsuoka
+    (2011) lower and upper bounds on a, and paper eq. (oscilexist).
     """
     a, b = p.mutual_inhibition, p.self_inhibition
-    lower = 1.0 + p.tau_r / p.tau_a
-    if not a > lower:
+    return (
+        a - (1.0 + p.tau_r / p.tau_a),
+        (1.0 + b) - a,
+        4.0 * p.tau_r * p.tau_a * b - (p.tau_a - p.tau_r) ** 2,
+    )
+
+
+def oscillation_violation(p: MatsuokaParams) -> str | None:
+    """Describe the first violated oscillation condition (:func:`oscillation_slacks`), or None."""
+    low, high, exist = oscillation_slacks(p)
+    a, b = p.mutual_inhibition, p.self_inhibition
+    if not low > 0.0:
         return (
-            f"mutual_inhibition a={a} must exceed 1 + tau_r/tau_a = {lower:.6g} "
+            f"mutual_inhibition a={a} must exceed 1 + tau_r/tau_a = {a - low:.6g} "
             f"(tau_r={p.tau_r}, tau_a={p.tau_a}; Matsuoka 2011 oscillation condition)"
         )
-    if not a < 1.0 + b:
+    if not high > 0.0:
         return (
             f"mutual_inhibition a={a} must be below 1 + self_inhibition = {1.0 + b:.6g} "
             f"(b={b}; Matsuoka 2011 oscillation condition)"
         )
-    lhs, rhs = (p.tau_a - p.tau_r) ** 2, 4.0 * p.tau_r * p.tau_a * b
-    if not lhs < rhs:
+    if not exist > 0.0:
+        rhs = 4.0 * p.tau_r * p.tau_a * b
         return (
-            f"(tau_a - tau_r)^2 = {lhs:.6g} must be below 4 tau_r tau_a b = {rhs:.6g} "
+            f"(tau_a - tau_r)^2 = {rhs - exist:.6g} must be below 4 tau_r tau_a b = {rhs:.6g} "
             f"(tau_r={p.tau_r}, tau_a={p.tau_a}, self_inhibition b={b}; paper eq. (oscilexist))"
         )
     return None
