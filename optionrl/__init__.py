@@ -16,15 +16,19 @@ from optionrl.modules import (
     build_option_agent,
     freeze,
 )
+from optionrl.objectives import OptionCriticLoss, OptionGAE, PPOCLoss
 from optionrl.transforms import make_option_transforms
 
 __all__ = [
     "EpsilonGreedyOptionPolicy",
     "IntraOptionPolicy",
     "OptionAgent",
+    "OptionCriticLoss",
     "OptionExecutor",
     "OptionFeature",
+    "OptionGAE",
     "OptionValueCritic",
+    "PPOCLoss",
     "PolicyOverOptions",
     "TerminationHead",
     "build_option_agent",
