@@ -167,7 +167,11 @@ class GoalTracking:
         return {"distance": distance, "v_g": v_g, "theta_g": theta_g, "speed": speed}
 
     def step(
-        self, head_position: np.ndarray, velocity: np.ndarray, heading: np.ndarray
+        self,
+        head_position: np.ndarray,
+        velocity: np.ndarray,
+        heading: np.ndarray,
+        active: np.ndarray | None = None,
     ) -> dict[str, np.ndarray]:
         """Advance every robot's task by one control step.
 
@@ -175,7 +179,16 @@ class GoalTracking:
         ``theta_g``, ``theta_g_dot`` (measured against the goal in force during the step, before
         any resampling), boolean ``reached``, ``starved``, ``missed``, ``timed_out``, and
         ``task_done`` (any of them).
+
+        ``active`` (B,) bool, default all: robots outside it are not advanced (their counters,
+        derivative memory and goal stay as they are, all their flags are False); e.g. a robot
+        whose body was just reset after a simulator divergence.
         """
+        active = (
+            np.ones(self.batch_size, dtype=bool) if active is None else np.asarray(active, bool)
+        )
+        if active.shape != (self.batch_size,):
+            raise ValueError(f"active must have shape ({self.batch_size},), got {active.shape}")
         m = self.measure(head_position, velocity, heading)
         dt = self.control_dt
         rho_dot = np.where(self._fresh, 0.0, (m["distance"] - self._prev_distance) / dt)
@@ -190,20 +203,24 @@ class GoalTracking:
             self.config.reward_velocity,
             self.config.reward_goal,
         )
-        self._task_steps += 1
-        self._slow_steps = np.where(m["speed"] < self.config.starve_speed, self._slow_steps + 1, 0)
-        self._away_steps = np.where(m["v_g"] < 0, self._away_steps + 1, 0)
-        reached = m["distance"] < self.tracker.current.goal_radius
-        starved = ~reached & (self._slow_steps >= self._starve_limit)
-        missed = ~reached & ~starved & (self._away_steps > self.config.miss_steps)
-        timed_out = ~reached & ~starved & ~missed & (self._task_steps >= self._timeout_limit)
+        self._task_steps += active
+        slow = np.where(m["speed"] < self.config.starve_speed, self._slow_steps + 1, 0)
+        away = np.where(m["v_g"] < 0, self._away_steps + 1, 0)
+        self._slow_steps = np.where(active, slow, self._slow_steps)
+        self._away_steps = np.where(active, away, self._away_steps)
+        reached = active & (m["distance"] < self.tracker.current.goal_radius)
+        starved = active & ~reached & (self._slow_steps >= self._starve_limit)
+        missed = active & ~reached & ~starved & (self._away_steps > self.config.miss_steps)
+        timed_out = (
+            active & ~reached & ~starved & ~missed & (self._task_steps >= self._timeout_limit)
+        )
         task_done = reached | starved | missed | timed_out
         for name, flags in zip(TASK_OUTCOMES, (reached, starved, missed, timed_out), strict=True):
             self.counts[name] += int(flags.sum())
 
-        self._prev_distance = m["distance"]
-        self._prev_theta = m["theta_g"]
-        self._fresh[:] = False
+        self._prev_distance = np.where(active, m["distance"], self._prev_distance)
+        self._prev_theta = np.where(active, m["theta_g"], self._prev_theta)
+        self._fresh &= ~active
         ended = np.flatnonzero(task_done)
         self.tracker.record(reached[ended])
         self.new_goals(ended, head_position, heading)

@@ -1,0 +1,3 @@
+# No domain randomisation: every snake uses the nominal SnakeConfig.
+enabled: false
+ranges: {}

@@ -1,0 +1,69 @@
+"""TorchRL transforms that shape the snake's action for a learner.
+
+- :class:`BoundedAction`: the CPG action a is unbounded (paper eq. (decoder) maps any a into
+  [0, 1]), but squashed Gaussian policies need finite bounds: the spec becomes ``Bounded(low,
+  high)`` and incoming actions are clamped to it.
+- :class:`ConstantAction`: removes one action entry from the spec and always sends a constant,
+  e.g. the flat PPO baseline with ``K_f = 1.0`` (paper Sec. VI-A, stage 1 without options).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Composite
+from torchrl.envs import Transform
+
+
+class BoundedAction(Transform):
+    """Clamp the action entry ``key`` to ``[low, high]`` and declare that range in its spec."""
+
+    def __init__(self, low: float, high: float, key: str = "action") -> None:
+        if not low < high:
+            raise ValueError(f"BoundedAction needs low < high, got low={low}, high={high}")
+        super().__init__(in_keys=[], out_keys=[], in_keys_inv=[key], out_keys_inv=[key])
+        self.low, self.high, self.key = float(low), float(high), key
+
+    def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
+        return action.clamp(self.low, self.high)
+
+    def transform_action_spec(self, action_spec: Composite) -> Composite:
+        spec = action_spec[self.key]
+        action_spec[self.key] = Bounded(
+            low=self.low, high=self.high, shape=spec.shape, dtype=spec.dtype, device=spec.device
+        )
+        return action_spec
+
+
+class ConstantAction(Transform):
+    """Send ``value`` as the action entry ``key`` on every step; the key leaves the action spec."""
+
+    def __init__(self, key: str, value: float) -> None:
+        super().__init__(in_keys=[], out_keys=[])
+        self.key, self.value = key, float(value)
+        self._spec = None
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        spec = self._spec
+        tensordict.set(
+            self.key,
+            torch.full(spec.shape, self.value, dtype=spec.dtype, device=tensordict.device),
+        )
+        return tensordict
+
+    def transform_action_spec(self, action_spec: Composite) -> Composite:
+        if self.key not in action_spec.keys():
+            raise ValueError(
+                f"ConstantAction: {self.key!r} is not an action of the env "
+                f"(actions {list(action_spec.keys())})"
+            )
+        spec = action_spec[self.key]
+        low, high = getattr(spec.space, "low", None), getattr(spec.space, "high", None)
+        if low is not None and not bool((low <= self.value).all() & (self.value <= high).all()):
+            raise ValueError(
+                f"ConstantAction: {self.key}={self.value} is outside the env's range "
+                f"[{low.min().item()}, {high.max().item()}]"
+            )
+        self._spec = spec.clone()
+        del action_spec[self.key]
+        return action_spec

@@ -1,0 +1,336 @@
+"""The soft snake's goal-tracking task (paper Sec. II, IV-C, V, VI) on the batched snake core.
+
+:class:`SnakeGoalTask` implements the :class:`~envs.snake.tasks.SnakeTask` hooks with
+:class:`~envs.tasks.goal_tracking.GoalTracking`, so the TorchRL face (:class:`SnakeGoalEnv`,
+:func:`make_snake_goal_env`), the dm_control face (``envs.snake.load(task=...)``) and the
+Gymnasium face (:mod:`envs.tasks.snake_gym`) share one implementation.
+
+Step contract. Both faces call, after every control step, ``reward(sim)`` first, then
+``done(sim)``, then ``observe(sim)``. The goal task is advanced exactly once per control step,
+inside ``reward``; ``done`` and ``observe`` only read what that step produced. After ``reset``
+(episode start or a diverged snake), ``observe`` reports the fresh goal with zero derivatives.
+
+Velocity. ``v`` in ``v_g`` and ``theta_g`` is the planar velocity of the snake's centre of mass,
+averaged over the control interval: ``v_t = (c_t - c_{t-1}) / dt`` with ``c`` the MuJoCo subtree
+COM of the head body (the whole snake) after the step. The head velocity swings sideways with
+every undulation; the COM average is the "velocity of the robot" the paper means and keeps the
+starving and missing-goal rules from firing on the lateral wiggle.
+
+Observations (per snake):
+
+- ``goal_state`` (4,) = ``[rho_g, d rho_g / dt, theta_g, d theta_g / dt]`` (paper Sec. IV-C);
+- ``curvature`` (n,) = ``kappa_i = delta_i / l_i`` (paper Sec. II);
+- ``prev_action`` (n,): the previous action in decoded form ``u^e = sigmoid(a)`` (paper eq.
+  (decoder)), i.e. the extensor tonic inputs the CPG last received (a bijection of a, bounded in
+  [0, 1]); 0.5 (a = 0) after a reset;
+- for plotting and evaluation: ``goal`` (2,), ``head_position`` (2,), ``com_velocity`` (2,),
+  ``curriculum_level`` (1,) and the step's task events ``goal_reached``, ``goal_starved``,
+  ``goal_missed``, ``goal_timed_out`` (1,) as 0/1.
+
+Episodes. ``done`` is always False: a goal *task* ends (reach, starve, miss, time-out) and the next
+goal is drawn from the current pose while the body keeps moving; the physical episode ends only at
+the time limit (a ``StepCounter``) or when the simulation diverges. The paper's "episodes" are the
+goal tasks: count them with the ``task_count`` metric (:meth:`SnakeGoalTask.metrics`). A task cut
+short by an episode reset is abandoned (neither success nor failure). A diverged snake (reset by
+the simulator) gets a new goal and is counted in ``task_diverged``; divergences do not enter the
+curriculum window (they measure the simulator, not the learner).
+
+Domain randomisation (paper Table II): every reset draws new physical parameters for the reset
+snakes (:mod:`envs.tasks.domain_randomization`). All randomness (goals, parameters) comes from the
+task's own seeded generator; the ``rng`` the faces pass (CPG-state noise) is not used here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch
+from torchrl.envs import CatTensors, Compose, StepCounter, TransformedEnv
+
+from envs.snake import sensors
+from envs.snake.actuation import CpgDrive
+from envs.snake.config import SnakeConfig
+from envs.snake.simulator import SnakeSim
+from envs.snake.torchrl_env import SnakeEnv
+from envs.tasks.action_transforms import BoundedAction, ConstantAction
+from envs.tasks.curriculum import Curriculum
+from envs.tasks.domain_randomization import (
+    PARAMETERS,
+    DomainRandomizationConfig,
+    DomainRandomizer,
+)
+from envs.tasks.goal_tracking import TASK_OUTCOMES, GoalTracking, GoalTrackingConfig
+
+#: Observation keys concatenated into the learner's ``"observation"`` (paper Sec. IV-C).
+POLICY_KEYS = ("goal_state", "curvature", "prev_action")
+EVENT_KEYS = tuple(f"goal_{name}" for name in TASK_OUTCOMES)
+NEUTRAL_TONIC = 0.5  # u^e = sigmoid(0)
+
+
+def record_tonic(drive: CpgDrive) -> None:
+    """Make ``drive`` keep the tonic inputs (B, 2n) it last applied in ``drive.last_tonic``.
+
+    ``CpgDrive`` does not store its input; this wraps its ``advance_tonic`` on the instance (both
+    ``advance`` and raw-tonic steps go through it). Idempotent.
+    """
+    if "advance_tonic" in vars(drive):
+        return
+    original = drive.advance_tonic
+
+    def advance_tonic(tonic: np.ndarray, kf: np.ndarray) -> np.ndarray:
+        drive.last_tonic = np.array(tonic, dtype=np.float64)
+        return original(tonic, kf)
+
+    drive.advance_tonic = advance_tonic
+
+
+def com_position(sim: SnakeSim) -> np.ndarray:
+    """Planar centre of mass of every snake, (B, 2): MuJoCo's subtree COM of the head body."""
+    return np.stack([d.subtree_com[1, :2] for d in sim.datas])
+
+
+class SnakeGoalTask:
+    """Goal tracking with a curriculum, failures and domain randomisation for B snakes.
+
+    Args:
+        curriculum: the level table (paper Sec. V-A).
+        batch_size: number of snakes B (must match the simulator).
+        snake_config: the nominal snake (control step, DR nominal values).
+        config: reward weights and failure rules (paper Sec. V-B, VI).
+        domain_randomization: Table II ranges and switch (default: off).
+        seed: seed of the task's generator (goals and DR draws).
+    """
+
+    def __init__(
+        self,
+        curriculum: Curriculum,
+        batch_size: int,
+        snake_config: SnakeConfig,
+        config: GoalTrackingConfig | None = None,
+        domain_randomization: DomainRandomizationConfig | None = None,
+        seed: int | None = None,
+    ) -> None:
+        self.snake_config = snake_config
+        self.tracking = GoalTracking(
+            curriculum,
+            config or GoalTrackingConfig(),
+            batch_size=batch_size,
+            control_dt=snake_config.control_timestep,
+            seed=seed,
+        )
+        self.dr_config = domain_randomization or DomainRandomizationConfig(enabled=False)
+        self.randomizer: DomainRandomizer | None = None
+        b, n = batch_size, snake_config.n_links
+        self.dr_values = {name: np.zeros(b) for name in (*PARAMETERS, "gravity_direction")}
+        self.diverged_count = 0
+        self._prev_com = np.zeros((b, 2))
+        shapes = self.observation_shapes(snake_config)
+        self._obs = {key: np.zeros((b, *shape)) for key, shape in shapes.items()}
+        self._obs["prev_action"][:] = NEUTRAL_TONIC
+        self._n = n
+
+    @property
+    def batch_size(self) -> int:
+        return self.tracking.batch_size
+
+    def seed(self, seed: int | None) -> None:
+        """Reseed the task's generator (goals and DR draws)."""
+        self.tracking.rng = np.random.default_rng(seed)
+
+    # ------------------------------------------------------------- SnakeTask hooks
+    def observation_shapes(self, config: SnakeConfig) -> dict[str, tuple[int, ...]]:
+        n = config.n_links
+        shapes = {
+            "goal_state": (4,),
+            "curvature": (n,),
+            "prev_action": (n,),
+            "goal": (2,),
+            "head_position": (2,),
+            "com_velocity": (2,),
+            "curriculum_level": (1,),
+        }
+        return shapes | dict.fromkeys(EVENT_KEYS, (1,))
+
+    def reset(self, sim: SnakeSim, rows: np.ndarray, rng: np.random.Generator | None) -> None:
+        """New episode for snakes ``rows``: DR draw, fresh goal; a diverged snake is counted."""
+        if sim.batch_size != self.batch_size:
+            raise ValueError(
+                f"SnakeGoalTask was built for {self.batch_size} snakes but the simulator has "
+                f"{sim.batch_size}; pass batch_size={sim.batch_size}"
+            )
+        rows = np.asarray(rows, dtype=np.int64)
+        record_tonic(sim.drive)
+        self.diverged_count += int(sim.diverged[rows].sum())
+        if self.randomizer is None:
+            self.randomizer = DomainRandomizer(self.snake_config, self.dr_config, sim.models[0])
+        for i in rows:
+            values = self.randomizer.sample(self.tracking.rng)
+            self.randomizer.apply(sim.models[i], sim.datas[i], values)
+            for name, value in values.items():
+                self.dr_values[name][i] = value
+        head, heading = sensors.head_position(sim.qpos), sensors.heading(sim.qpos)
+        self.tracking.new_goals(rows, head, heading)
+        self._prev_com[rows] = com_position(sim)[rows]
+        m = self.tracking.measure(head, np.zeros_like(head), heading)
+        obs = self._obs
+        obs["goal_state"][rows] = 0.0
+        obs["goal_state"][rows, 0] = m["distance"][rows]
+        obs["goal_state"][rows, 2] = m["theta_g"][rows]
+        obs["prev_action"][rows] = NEUTRAL_TONIC
+        obs["com_velocity"][rows] = 0.0
+        for key in EVENT_KEYS:
+            obs[key][rows] = 0.0
+        self._fill_common(sim, head)
+
+    def reward(self, sim: SnakeSim) -> np.ndarray:
+        """Advance every goal task by this control step; paper Sec. V-B reward, (B,).
+
+        Snakes that diverged in this step (already reset, see :meth:`reset`) are not advanced.
+        """
+        head, heading = sensors.head_position(sim.qpos), sensors.heading(sim.qpos)
+        com = com_position(sim)
+        velocity = (com - self._prev_com) / self.tracking.control_dt
+        self._prev_com = com
+        active = ~sim.diverged
+        out = self.tracking.step(head, velocity, heading, active=active)
+        obs, rows = self._obs, np.flatnonzero(active)
+        state = np.stack([out[k] for k in ("rho_g", "rho_g_dot", "theta_g", "theta_g_dot")], 1)
+        obs["goal_state"][rows] = state[rows]
+        obs["com_velocity"][rows] = velocity[rows]
+        tonic = getattr(sim.drive, "last_tonic", None)
+        if tonic is not None:
+            obs["prev_action"][rows] = tonic[rows, 0::2]
+        for name, key in zip(TASK_OUTCOMES, EVENT_KEYS, strict=True):
+            obs[key][:, 0] = out[name]
+        self._fill_common(sim, head)
+        return np.where(active, out["reward"], 0.0)
+
+    def done(self, sim: SnakeSim) -> np.ndarray:
+        """Always False: goal tasks end inside the episode (see the module docstring)."""
+        return np.zeros(sim.batch_size, dtype=bool)
+
+    def observe(self, sim: SnakeSim) -> dict[str, np.ndarray]:
+        obs = {key: value.copy() for key, value in self._obs.items()}
+        obs["curvature"] = sensors.curvatures(sim.qpos, sim.layout)
+        return obs
+
+    def _fill_common(self, sim: SnakeSim, head: np.ndarray) -> None:
+        self._obs["goal"][:] = self.tracking.goal
+        self._obs["head_position"][:] = head
+        self._obs["curriculum_level"][:] = self.tracking.level
+
+    # ------------------------------------------------------- metrics and checkpoints
+    def metrics(self) -> dict[str, float]:
+        """``task_*`` counts and curriculum state, plus the mean DR draw of the snakes."""
+        out = self.tracking.metrics() | {"task_diverged": float(self.diverged_count)}
+        if self.dr_config.enabled:
+            out |= {f"dr_{name}": float(np.mean(v)) for name, v in self.dr_values.items()}
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"tracking": self.tracking.state_dict(), "diverged": self.diverged_count}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        missing = {"tracking", "diverged"} - set(state)
+        if missing:
+            raise ValueError(f"SnakeGoalTask state is missing keys {sorted(missing)}")
+        self.tracking.load_state_dict(state["tracking"])
+        self.diverged_count = int(state["diverged"])
+
+
+class SnakeGoalEnv(SnakeEnv):
+    """:class:`~envs.snake.torchrl_env.SnakeEnv` with a :class:`SnakeGoalTask` and the trainer's
+    task hooks (``task_state`` / ``load_task_state`` / ``metrics``, see
+    ``optionrl.train.task_hooks``); ``set_seed`` also reseeds the task."""
+
+    def __init__(self, task: SnakeGoalTask, **kwargs: Any) -> None:
+        super().__init__(config=task.snake_config, batch_size=task.batch_size, task=task, **kwargs)
+
+    def task_state(self) -> dict[str, Any]:
+        return self.task.state_dict()
+
+    def load_task_state(self, state: dict[str, Any]) -> None:
+        self.task.load_state_dict(state)
+
+    def metrics(self) -> dict[str, float]:
+        return self.task.metrics()
+
+    def _set_seed(self, seed: int | None) -> None:
+        super()._set_seed(seed)
+        self.task.seed(seed)
+
+
+def _as(cls: type, value: Any, builder: Any = None) -> Any:
+    """``value`` if already a ``cls``, else built from a mapping (None = defaults)."""
+    if isinstance(value, cls):
+        return value
+    if builder is not None:
+        return builder(value)
+    return cls(**dict(value or {}))
+
+
+def curriculum_from_config(cfg: Curriculum | Mapping[str, Any]) -> Curriculum:
+    """A :class:`Curriculum` from ``{levels: [...], window: n, check_ordering: bool}``."""
+    if isinstance(cfg, Curriculum):
+        return cfg
+    if cfg is None or "levels" not in cfg:
+        raise ValueError(
+            f"curriculum config needs a 'levels' list (see conf/curriculum/paper.yaml), got {cfg!r}"
+        )
+    cfg = dict(cfg)
+    levels = cfg.pop("levels")
+    return Curriculum.from_config(levels, **cfg)
+
+
+def make_snake_goal_env(
+    num_envs: int,
+    curriculum: Curriculum | Mapping[str, Any],
+    task: GoalTrackingConfig | Mapping[str, Any] | None = None,
+    domain_randomization: DomainRandomizationConfig | Mapping[str, Any] | None = None,
+    snake: SnakeConfig | Mapping[str, Any] | None = None,
+    max_steps: int = 1000,
+    seed: int | None = None,
+    action_bound: float = 3.0,
+    fixed_kf: float | None = None,
+    randomize_cpg: bool = False,
+    device: torch.device | str = "cpu",
+) -> TransformedEnv:
+    """Batched TorchRL goal-tracking env of ``num_envs`` snakes.
+
+    ``SnakeGoalEnv`` + :class:`BoundedAction` (a in ``[-action_bound, action_bound]``; 3 gives
+    tonic inputs sigmoid(3) = 0.95 at most) + optional :class:`ConstantAction` (``fixed_kf``: the
+    ``kf`` action disappears and K_f is held at that value, e.g. flat PPO with K_f = 1.0) +
+    ``CatTensors`` of :data:`POLICY_KEYS` into ``"observation"`` (keys kept) +
+    ``StepCounter(max_steps)`` (the physical episode's time limit).
+    """
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+    if max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    if action_bound <= 0:
+        raise ValueError(f"action_bound must be > 0, got {action_bound}")
+    snake_config = _as(SnakeConfig, snake)
+    goal_task = SnakeGoalTask(
+        curriculum_from_config(curriculum),
+        batch_size=num_envs,
+        snake_config=snake_config,
+        config=_as(GoalTrackingConfig, task),
+        domain_randomization=_as(
+            DomainRandomizationConfig, domain_randomization, DomainRandomizationConfig.from_config
+        ),
+        seed=seed,
+    )
+    base = SnakeGoalEnv(goal_task, randomize_cpg=randomize_cpg, device=device)
+    transforms = [BoundedAction(-action_bound, action_bound)]
+    if fixed_kf is not None:
+        transforms.append(ConstantAction("kf", fixed_kf))
+    transforms += [
+        CatTensors(list(POLICY_KEYS), out_key="observation", del_keys=False),
+        StepCounter(max_steps),
+    ]
+    env = TransformedEnv(base, Compose(*transforms))
+    if seed is not None:
+        env.set_seed(seed)
+    return env
