@@ -9,6 +9,9 @@ defaults:
 
 seed: 0
 device: cpu
+# torch intra-op threads: 1 is fastest for small MLPs (measured: a tiny run took 7.1 s with the
+# default threads on a loaded 2-core machine, 0.9 s with 1); raise it for big networks.
+torch_threads: 1
 total_frames: 100_000
 # Stop after this many training iterations (null = run to total_frames); a checkpoint is written.
 max_iterations: null

@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 import hydra
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
@@ -28,6 +29,7 @@ def run_eval(cfg: DictConfig) -> dict[str, float]:
     overrides = cfg.get("env_overrides")
     if overrides:
         train_cfg.env = OmegaConf.merge(train_cfg.env, overrides)
+    torch.set_num_threads(int(cfg.torch_threads))
     seed_everything(int(cfg.seed))
     env = build_env(train_cfg.env, n_options=n_options_of(train_cfg), seed=int(cfg.seed))
     compat = state["compat"]

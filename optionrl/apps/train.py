@@ -40,6 +40,7 @@ def seed_everything(seed: int) -> None:
 
 def run(cfg: DictConfig) -> dict[str, float]:
     """Build everything from ``cfg``, optionally resume, train; return the last metrics."""
+    torch.set_num_threads(int(cfg.torch_threads))
     seed_everything(int(cfg.seed))
     n_options = n_options_of(cfg)
     env = build_env(cfg.env, n_options=n_options, seed=int(cfg.seed))

@@ -1,0 +1,113 @@
+"""Trainer + apps in-process: a tiny run, bit-identical resume, clear errors at startup."""
+
+import json
+
+import pytest
+import torch
+from hydra import compose, initialize_config_module
+
+from optionrl.apps.eval import run_eval
+from optionrl.apps.train import run
+from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+
+PENDULUM_PPO = [
+    "algo=ppo",
+    "algo.hidden=[16,16]",
+    "algo.epochs=1",
+    "env.num_envs=1",
+    "total_frames=64",
+    "collector.frames_per_batch=64",
+    "eval.every=0",
+    "progress_bar=false",
+]
+STAGES = ["stage=fixed_then_free", "stage.stages.0.max_frames=192"]
+
+
+def tiny_cfg(run_dir, *overrides):
+    with initialize_config_module(config_module="conf", version_base="1.3"):
+        return compose("train", overrides=["experiment=tiny", f"run_dir={run_dir}", *overrides])
+
+
+def test_tiny_run_writes_checkpoint_and_logs(tmp_path):
+    metrics = run(tiny_cfg(tmp_path))
+    state = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert state["counters"] == {
+        "frames": 128,
+        "episodes": state["counters"]["episodes"],
+        "iteration": 2,
+    }
+    for key in ("option_usage/0", "option_duration", "termination_rate", "task_goal"):
+        assert key in metrics
+    assert (tmp_path / "logs" / "optionrl" / "scalars" / "option_duration.csv").is_file()
+    assert json.loads((tmp_path / "last_metrics.json").read_text())["stage"] == 0.0
+
+
+def test_resume_is_bit_identical(tmp_path):
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    run(tiny_cfg(straight, "total_frames=256", *STAGES))
+    run(tiny_cfg(split, "total_frames=256", "max_iterations=2", *STAGES))
+    half = load_checkpoint(split / "checkpoints" / "last.pt")
+    assert half["counters"]["frames"] == 128 and half["schedule"]["index"] == 0
+    resume = f"resume={split / 'checkpoints' / 'last.pt'}"
+    run(tiny_cfg(split / "resumed", "total_frames=256", resume, *STAGES))
+
+    a = load_checkpoint(straight / "checkpoints" / "last.pt")
+    b = load_checkpoint(split / "resumed" / "checkpoints" / "last.pt")
+    assert a["counters"] == b["counters"] and a["counters"]["frames"] == 256
+    assert a["schedule"] == b["schedule"] and a["schedule"]["index"] == 1  # switched at 192
+    assert a["env_task_state"]["base.env"]["goal"] == b["env_task_state"]["base.env"]["goal"]
+    assert a["model"].keys() == b["model"].keys()
+    for key in a["model"]:
+        assert torch.equal(a["model"][key], b["model"][key]), key
+    assert torch.equal(a["rng"]["torch"], b["rng"]["torch"])
+
+
+def test_resume_with_other_algorithm_is_a_clear_error(tmp_path):
+    run(tiny_cfg(tmp_path / "a"))
+    resume = f"resume={tmp_path / 'a' / 'checkpoints' / 'last.pt'}"
+    with pytest.raises(CheckpointError, match="algorithm 'ppoc'"):
+        run(tiny_cfg(tmp_path / "b", "algo=ppo", "algo.hidden=[16,16]", resume))
+
+
+def test_resume_with_other_network_is_a_clear_error(tmp_path):
+    run(tiny_cfg(tmp_path / "a"))
+    resume = f"resume={tmp_path / 'a' / 'checkpoints' / 'last.pt'}"
+    with pytest.raises(CheckpointError, match="does not fit this configuration"):
+        run(tiny_cfg(tmp_path / "b", "algo.hidden=[8,8]", "total_frames=256", resume))
+
+
+def test_unknown_fixed_option_is_a_clear_error(tmp_path):
+    cfg = tiny_cfg(tmp_path, "stage=fixed_then_free", "stage.stages.0.fixed_option=5")
+    with pytest.raises(ValueError, match="fixed_option 5 is not a valid option index"):
+        run(cfg)
+
+
+def eval_cfg(*overrides):
+    with initialize_config_module(config_module="conf", version_base="1.3"):
+        return compose("eval", overrides=list(overrides))
+
+
+def test_eval_writes_metrics_json(tmp_path):
+    run(tiny_cfg(tmp_path))
+    ckpt = tmp_path / "checkpoints" / "last.pt"
+    metrics = run_eval(eval_cfg(f"checkpoint={ckpt}", "episodes=1", "max_steps=30"))
+    written = json.loads((tmp_path / "checkpoints" / "metrics.json").read_text())
+    assert written == metrics and metrics["frames"] == 128.0
+    assert "eval/episode_return" in metrics
+
+
+def test_eval_on_env_with_other_observation_shape_names_both_shapes(tmp_path):
+    with initialize_config_module(config_module="conf", version_base="1.3"):
+        train_cfg = compose("train", overrides=[f"run_dir={tmp_path}", *PENDULUM_PPO])
+    run(train_cfg)
+    ckpt = tmp_path / "checkpoints" / "last.pt"
+    cfg = eval_cfg(f"checkpoint={ckpt}", "+env_overrides.factory.env_name=MountainCarContinuous-v0")
+    with pytest.raises(ValueError, match=r"the env produces \(2,\) but the policy expects \(3,\)"):
+        run_eval(cfg)
+
+
+def test_eval_of_corrupt_checkpoint_says_which_file(tmp_path):
+    bad = tmp_path / "last.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match=r"last\.pt is corrupt"):
+        run_eval(eval_cfg(f"checkpoint={bad}"))
