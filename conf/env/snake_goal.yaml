@@ -1,0 +1,31 @@
+# Soft snake goal tracking (paper Sec. V): B natively batched MuJoCo snakes with a CPG actuator,
+# task curriculum and Table II domain randomisation (envs/tasks/snake_goal.py).
+# Swap the tables with e.g. `curriculum@env.factory.curriculum=paper` or
+# `domain_randomization@env.factory.domain_randomization=off`.
+defaults:
+  - /curriculum@factory.curriculum: quick
+  - /domain_randomization@factory.domain_randomization: table_ii
+  - _self_
+factory:
+  _target_: envs.tasks.snake_goal.make_snake_goal_env
+  num_envs: ${..num_envs}
+  task: # GoalTrackingConfig: reward weights c_v, c_g and failure rules (paper Sec. V-B, VI)
+    reward_velocity: 1.0
+    reward_goal: 1.0
+    starve_speed: 0.005 # m/s
+    starve_time: 0.06 # s (paper: 60 ms)
+    miss_steps: 30 # control steps with v_g < 0 (paper: 30)
+    max_task_time: 60.0 # s
+  snake: {} # SnakeConfig overrides, e.g. {n_links: 6}
+  max_steps: 1000 # control steps per physical episode (50 s at 20 Hz)
+  seed: null # the app seeds the env (env.set_seed)
+  action_bound: 3.0 # CPG action a in [-3, 3]: tonic inputs sigmoid(a) in [0.05, 0.95]
+  fixed_kf: null # a number fixes K_f and removes the kf action (flat PPO)
+batching: native
+num_envs: 4
+observation_keys: [observation] # [goal_state (4), curvature (n), prev_action (n)]
+action_key: action
+# K_f of each option, written to the env's "kf" action; must contain 1.0 (stage 1 of the paper).
+option_features: [0.5, 0.75, 1.0]
+option_feature_key: kf
+transforms: []
