@@ -167,6 +167,9 @@ def test_reset_default_state_and_row_subsets() -> None:
     net.reset(index=np.array([True, False, False]), rng=np.random.default_rng(0))
     assert not np.allclose(net.state[0], expected) and np.abs(net.state[0] - expected).max() < 0.5
     np.testing.assert_array_equal(net.state[2], moved[2])
+    after = net.state.copy()
+    net.reset(index=[])  # nothing to reset (e.g. no snake finished this step)
+    np.testing.assert_array_equal(net.state, after)
 
 
 @pytest.mark.parametrize(

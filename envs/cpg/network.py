@@ -123,6 +123,8 @@ class MatsuokaNetwork:
         if index is None:
             return slice(None)
         idx = np.asarray(index)
+        if idx.size == 0:
+            return np.zeros(0, dtype=int)
         if idx.dtype == bool:
             if idx.shape != (self.batch_size,):
                 raise ValueError(
@@ -131,7 +133,7 @@ class MatsuokaNetwork:
             return idx
         if not np.issubdtype(idx.dtype, np.integer):
             raise ValueError(f"reset index must be integer rows or a boolean mask, got {idx.dtype}")
-        if idx.size and (idx.min() < -self.batch_size or idx.max() >= self.batch_size):
+        if idx.min() < -self.batch_size or idx.max() >= self.batch_size:
             raise ValueError(
                 f"reset index {idx.tolist()} out of range for batch_size {self.batch_size}."
             )
