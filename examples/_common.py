@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from envs.cpg.analysis import oscillation_period, simulate
 from envs.snake import SnakeSim
 
 DPI = 150
+REPO = Path(__file__).resolve().parents[1]
 
 
 def make_parser(name: str, description: str) -> argparse.ArgumentParser:
@@ -55,6 +57,34 @@ def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(clean(metrics), indent=2) + "\n")
+
+
+def source_revision(paths: tuple[str, ...] = ("envs",)) -> dict[str, Any]:
+    """Git HEAD commit of the repository and whether ``paths`` have uncommitted changes (the
+    figures depend on the working tree the script imported); None values if git is missing."""
+
+    def git(*args: str) -> str | None:
+        try:
+            done = subprocess.run(
+                ["git", *args], cwd=REPO, capture_output=True, text=True, check=True
+            )
+        except (OSError, subprocess.CalledProcessError):
+            return None
+        return done.stdout.strip()
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--", *paths)
+    return {
+        "commit": commit,
+        "paths": list(paths),
+        "uncommitted_changes": None if status is None else bool(status),
+    }
+
+
+def print_summary(metrics: dict[str, Any], keys: tuple[str, ...]) -> None:
+    """Print ``key: value`` for the headline metrics of a run."""
+    for key in keys:
+        print(f"{key}: {metrics[key]}")
 
 
 def cpg_period(params: MatsuokaParams, kf: float = 1.0, duration: float = 20.0) -> float:

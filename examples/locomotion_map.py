@@ -23,7 +23,9 @@ from _common import (
     centre_of_mass_xy,
     cpg_period,
     make_parser,
+    print_summary,
     save_figure,
+    source_revision,
     whole_period_velocity,
     write_metrics,
 )
@@ -185,7 +187,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--n-amplitude", type=int, default=50, help="grid rows over u")
     parser.add_argument("--n-kf", type=int, default=50, help="grid columns over K_f")
     parser.add_argument("--transient", type=float, default=3.0, help="discarded start (s)")
-    parser.add_argument("--window", type=float, default=4.0, help="averaging window (s)")
+    parser.add_argument("--window", type=float, default=3.3, help="averaging window (s)")
     parser.add_argument("--batch-size", type=int, default=50, help="snakes per SnakeSim batch")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     args = parser.parse_args(argv)
@@ -244,8 +246,13 @@ def main(argv: list[str] | None = None) -> dict:
             "max": float(np.nanmax(velocity)),
             "mean": float(np.nanmean(velocity)),
         },
+        "source": source_revision(),
     }
     write_metrics(out / f"{PREFIX}_metrics.json", metrics)
+    print_summary(
+        metrics,
+        ("n_samples", "wall_time_s", "spearman_velocity_kf", "velocity_m_s", "diverged_samples"),
+    )
     return metrics
 
 

@@ -29,7 +29,15 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import centre_of_mass_xy, cpg_period, make_parser, save_figure, write_metrics
+from _common import (
+    centre_of_mass_xy,
+    cpg_period,
+    make_parser,
+    print_summary,
+    save_figure,
+    source_revision,
+    write_metrics,
+)
 from tqdm import tqdm
 
 from envs.snake import SnakeConfig, SnakeSim
@@ -245,8 +253,10 @@ def main(argv: list[str] | None = None) -> dict:
         "snakes": len(RUNS),
         "wall_time_s": wall,
         "diverged": {name: bool(res["diverged"][b]) for b, name in enumerate(RUNS)},
+        "source": source_revision(),
     }
     write_metrics(out / f"{PREFIX}_metrics.json", metrics)
+    print_summary(metrics, ("turn_rates", "duty_cycle_turns_clockwise", "wall_time_s"))
     return metrics
 
 

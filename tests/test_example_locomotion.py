@@ -178,6 +178,7 @@ def test_locomotion_map_quick(scripts, tmp_path):
     assert len(curve["kf"]) == len(curve["velocity_m_s"]) == 3
     assert all(_finite(v) and abs(v) < 1.0 for v in curve["velocity_m_s"])
     assert _finite(m["spearman_velocity_kf"]) and abs(m["spearman_velocity_kf"]) <= 1.0
+    assert len(m["source"]["commit"]) == 40
     assert m["simulated_seconds_total"] == pytest.approx(6 * 2.2)
     assert _finite(m["wall_time_s"]) and m["wall_time_s"] > 0
 
@@ -195,3 +196,11 @@ def test_steering_quick(scripts, tmp_path):
     # The head oscillator's tonic bias shows in psi_1 (paper Fig. turn (c)): u_1^e < u_1^f.
     assert m["psi_whole_period_mean"]["biased_amplitude"][0] < 0
     assert m["psi_whole_period_mean"]["biased_amplitude_mirrored"][0] > 0
+
+
+def test_source_revision_names_the_commit(scripts):
+    common, _, _ = scripts
+    rev = common.source_revision(("envs/snake",))
+    assert rev["paths"] == ["envs/snake"]
+    assert len(rev["commit"]) == 40 and int(rev["commit"], 16) >= 0
+    assert isinstance(rev["uncommitted_changes"], bool)
