@@ -43,10 +43,12 @@ task's own seeded generator; the ``rng`` the faces pass (CPG-state noise) is not
 from __future__ import annotations
 
 from collections.abc import Mapping
+from importlib import resources
 from typing import Any
 
 import numpy as np
 import torch
+import yaml
 from torchrl.envs import CatTensors, Compose, StepCounter, TransformedEnv
 
 from envs.snake import sensors
@@ -282,6 +284,14 @@ def curriculum_from_config(cfg: Curriculum | Mapping[str, Any]) -> Curriculum:
     cfg = dict(cfg)
     levels = cfg.pop("levels")
     return Curriculum.from_config(levels, **cfg)
+
+
+def load_curriculum(name: str) -> Curriculum:
+    """A curriculum table shipped in ``conf/curriculum/<name>.yaml`` (e.g. ``"paper"``)."""
+    path = resources.files("conf") / "curriculum" / f"{name}.yaml"
+    if not path.is_file():
+        raise ValueError(f"no curriculum table {name!r}: {path} does not exist")
+    return curriculum_from_config(yaml.safe_load(path.read_text()))
 
 
 def make_snake_goal_env(
