@@ -10,7 +10,7 @@ epsilon: 0.05
 lr: 7.0e-4
 critic_lr: 7.0e-4
 gamma: 0.99
-lmbda: 0.95
+lmbda: 1.0 # n-step returns to the rollout end (A2OC)
 epochs: 1
 minibatch_size: null # whole batch
 max_grad_norm: 1.0
@@ -18,4 +18,5 @@ loss:
   _target_: optionrl.objectives.OptionCriticLoss
   _partial_: true
   entropy_coeff: 0.01
+  critic_coeff: 0.5
   termination_margin: 0.01

@@ -2,9 +2,9 @@
 
 Three algorithms share one interface (:class:`Algorithm`):
 
-- ``ppoc`` / ``oc``: an :class:`~optionrl.modules.OptionAgent` (``build_option_agent``), the
-  option-aware GAE (:class:`~optionrl.objectives.OptionGAE`) and a loss built from the agent
-  (``PPOCLoss`` or ``OptionCriticLoss``, from the config's ``loss`` partial);
+- ``ppoc`` / ``oc``: an :class:`~optionrl.modules.OptionAgent` (``build_option_agent``) and a
+  loss built from the agent (``PPOCLoss`` or ``OptionCriticLoss``, from the config's ``loss``
+  partial) whose value estimator is the option-aware GAE (:class:`~optionrl.objectives.OptionGAE`);
 - ``ppo``: the flat baseline, TorchRL's ``ClipPPOLoss`` + ``GAE`` with the same MLP sizes.
 """
 
@@ -21,11 +21,9 @@ from torch import nn
 from torchrl.data import Categorical, TensorSpec
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import LossModule
-from torchrl.objectives.value import GAE
+from torchrl.objectives import LossModule, ValueEstimators
 
 from optionrl.modules import OptionAgent, OptionFeature, build_option_agent
-from optionrl.objectives import OptionGAE
 
 OPTION_ALGORITHMS = ("ppoc", "oc")
 ALGORITHMS = (*OPTION_ALGORITHMS, "ppo")
@@ -143,15 +141,8 @@ def build_option_algorithm(
         policy = TensorDictSequential(
             agent.executor, OptionFeature(option_features, out_key=option_feature_key)
         )
-    state_value = "max" if cfg.get("option_policy") == "epsilon_greedy" else "policy"
-    advantage = OptionGAE(
-        gamma=float(cfg["gamma"]),
-        lmbda=float(cfg["lmbda"]),
-        critic=agent.critic,
-        termination=agent.termination,
-        option_policy=agent.option_policy,
-        state_value=state_value,
-    )
+    loss = loss_factory(agent)
+    loss.make_value_estimator(gamma=float(cfg["gamma"]), lmbda=float(cfg["lmbda"]))
     critic_params = list(agent.parameters_of("critic"))
     critic_ids = {id(p) for p in critic_params}
     others = [p for p in agent.parameters() if id(p) not in critic_ids]
@@ -159,8 +150,8 @@ def build_option_algorithm(
         name=cfg["name"],
         policy=policy,
         model=nn.ModuleDict({"agent": agent}),
-        loss=loss_factory(agent),
-        advantage=advantage,
+        loss=loss,
+        advantage=loss.value_estimator,
         param_groups=[
             {"params": others, "lr": float(cfg["lr"])},
             {"params": critic_params, "lr": float(cfg.get("critic_lr", cfg["lr"]))},
@@ -221,18 +212,15 @@ def build_ppo_algorithm(
         in_keys=obs_keys,
     )
     loss = loss_factory(actor_network=actor, critic_network=critic)
-    advantage = GAE(
-        gamma=float(cfg["gamma"]),
-        lmbda=float(cfg["lmbda"]),
-        value_network=critic,
-        average_gae=False,
+    loss.make_value_estimator(
+        ValueEstimators.GAE, gamma=float(cfg["gamma"]), lmbda=float(cfg["lmbda"])
     )
     return Algorithm(
         name="ppo",
         policy=actor,
         model=nn.ModuleDict({"actor": actor, "critic": critic}),
         loss=loss,
-        advantage=advantage,
+        advantage=loss.value_estimator,
         param_groups=[
             {"params": list(actor.parameters()), "lr": float(cfg["lr"])},
             {"params": list(critic.parameters()), "lr": float(cfg.get("critic_lr", cfg["lr"]))},
