@@ -338,3 +338,19 @@ def test_ppoc_computes_advantage_when_missing_and_validates_arguments():
         PPOCLoss(eps_agent)
     with pytest.raises(KeyError, match="termination"):
         PPOCLoss(agent)(_mlp_batch(agent).exclude("termination"))
+
+
+def test_set_keys_renames_inputs_and_reaches_the_value_estimator():
+    tables = _tables(6)
+    loss = PPOCLoss(tabular_agent(*tables), **COEFFS)
+    expected = loss(_batch(tables))
+    renamed = _batch(tables).rename_key_("option_advantage", "adv_omega")
+    renamed.rename_key_("termination", "switched")
+    loss.set_keys(option_advantage="adv_omega", termination="switched")
+    out = loss(renamed)
+    torch.testing.assert_close(out["loss_option_policy"], expected["loss_option_policy"])
+    loss.make_value_estimator(gamma=0.5)
+    assert loss.value_estimator.gamma == 0.5
+    assert loss.value_estimator.tensor_keys.option_advantage == "adv_omega"
+    with pytest.raises(ValueError, match="not an accepted"):
+        loss.set_keys(optoin="w")

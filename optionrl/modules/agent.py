@@ -104,6 +104,7 @@ def build_option_agent(
     parameterisation: Parameterisation = "shared",
     option_features: Sequence[float] | torch.Tensor | None = None,
     observation_keys: Sequence[str] = (keys.OBSERVATION,),
+    action_key: str = keys.ACTION,
     distribution: Distribution = "tanh_normal",
     option_policy: Literal["softmax", "epsilon_greedy"] = "softmax",
     epsilon: float = 0.05,
@@ -114,7 +115,8 @@ def build_option_agent(
     Args:
         observation: observation width, or an observation spec (a ``Composite`` is read at
             ``observation_keys``, whose last dims are concatenated).
-        action_spec: ``Bounded``/``Unbounded`` (Gaussian policy) or ``Categorical`` (discrete).
+        action_spec: the spec of the entry at ``action_key`` (per env, unbatched).
+            ``Bounded``/``Unbounded`` (Gaussian policy) or ``Categorical`` (discrete).
         n_options: number of options K.
         option_features: a [K] or [K, d] table fed to the shared networks instead of a one-hot
             code (the paper feeds K_f).
@@ -144,7 +146,11 @@ def build_option_agent(
 
     policy_kwargs = {} if low is None else {"action_low": low, "action_high": high}
     policy = IntraOptionPolicy(
-        conditioned(width), distribution=distribution, in_keys=observation_keys, **policy_kwargs
+        conditioned(width),
+        distribution=distribution,
+        in_keys=observation_keys,
+        action_key=action_key,
+        **policy_kwargs,
     )
     termination = TerminationHead(conditioned(1), in_keys=observation_keys)
     critic = OptionValueCritic(

@@ -96,6 +96,7 @@ class OptionLossBase(LossModule):
                 f"loss_critic_type must be one of {LOSS_CRITIC_TYPES}, got {loss_critic_type!r}"
             )
         self.policy = policy
+        self.set_keys(action=policy.action_key, sample_log_prob=policy.log_prob_key)
         self.termination = termination
         self.option_policy = option_policy
         self.critic = critic
@@ -166,22 +167,24 @@ class OptionLossBase(LossModule):
         out.set("entropy", entropy.detach().mean())
         out.set("loss_entropy", -self.entropy_coeff * entropy.mean())
 
-    def _critic_terms(self, tensordict: TensorDictBase, out: TensorDict) -> None:
-        """c_Q d(Q(s_t, w_t), value_target_t)."""
+    def _critic_terms(self, tensordict: TensorDictBase, q: torch.Tensor, out: TensorDict) -> None:
+        """c_Q d(Q(s_t, w_t), value_target_t); ``q`` = Q(s_t, .) with gradient."""
         target = self._per_step(tensordict, self.tensor_keys.value_target)
-        option = tensordict.get(self.tensor_keys.option)
-        q_taken = gather_option(self.values.q_values(tensordict), option)
+        q_taken = gather_option(q, tensordict.get(self.tensor_keys.option))
         loss = distance_loss(target.detach(), q_taken, loss_function=self.loss_critic_type)
         out.set("loss_critic", self.critic_coeff * loss.mean())
 
-    def _termination_terms(self, tensordict: TensorDictBase, out: TensorDict) -> None:
-        """c_beta mean_{not is_init} beta(s_t, w_{t-1}) (Q(s_t, w_{t-1}) - V(s_t) + xi)."""
+    def _termination_terms(
+        self, tensordict: TensorDictBase, q: torch.Tensor, v: torch.Tensor, out: TensorDict
+    ) -> None:
+        """c_beta mean_{not is_init} beta(s_t, w_{t-1}) (Q(s_t, w_{t-1}) - V(s_t) + xi).
+
+        ``q`` = Q(s_t, .) and ``v`` = V(s_t) are held constant (detached here).
+        """
         is_init = self._per_step(tensordict, self.tensor_keys.is_init).bool()
         prev = torch.where(is_init, 0, tensordict.get(self.tensor_keys.prev_option))
         beta = self.values.beta(tensordict, prev)
-        with torch.no_grad():
-            q = self.values.q_values(tensordict)
-            advantage = gather_option(q, prev) - self.values.v_value(tensordict, q)
+        advantage = gather_option(q.detach(), prev) - v.detach()
         per_step = terms.termination_objective(beta, advantage, self.termination_margin)
         out.set("loss_termination", self.termination_coeff * terms.masked_mean(per_step, ~is_init))
         out.set("termination_prob", terms.masked_mean(beta.detach(), ~is_init))

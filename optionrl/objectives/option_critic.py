@@ -17,6 +17,7 @@ options is accepted for V(s) but not trained by this loss (use :class:`PPOCLoss`
 
 from __future__ import annotations
 
+import torch
 from tensordict import TensorDict, TensorDictBase
 
 from optionrl.modules.agent import OptionAgent
@@ -85,6 +86,9 @@ class OptionCriticLoss(OptionLossBase):
         log_prob = dist.log_prob(tensordict.get(self.tensor_keys.action))
         out.set("loss_objective", terms.policy_gradient(log_prob, advantage).mean())
         self._entropy_terms(dist, out)
-        self._critic_terms(tensordict, out)
-        self._termination_terms(tensordict, out)
+        q = self.values.q_values(tensordict)
+        with torch.no_grad():
+            v = self.values.v_value(tensordict, q.detach())
+        self._critic_terms(tensordict, q, out)
+        self._termination_terms(tensordict, q, v, out)
         return out

@@ -33,7 +33,7 @@ from optionrl.modules.option_policy import PolicyOverOptions
 from optionrl.modules.termination import TerminationHead
 from optionrl.objectives import terms
 from optionrl.objectives.base import OptionLossBase
-from optionrl.objectives.value import StateValueMode
+from optionrl.objectives.value import StateValueMode, state_value
 
 OptionPolicySteps = Literal["switch", "all"]
 
@@ -127,9 +127,12 @@ class PPOCLoss(OptionLossBase):
         out.set("clip_fraction", clipped.float().mean())
         out.set("kl_approx", (old_log_prob - log_prob).detach().mean())
         self._entropy_terms(dist, out)
-        self._critic_terms(tensordict, out)
-        self._termination_terms(tensordict, out)
-        self._option_policy_terms(tensordict, out)
+        q = self.values.q_values(tensordict)
+        option_dist = self.values.option_dist(tensordict, None)
+        v = state_value(q.detach(), option_dist.probs.detach(), self.state_value)
+        self._critic_terms(tensordict, q, out)
+        self._termination_terms(tensordict, q, v, out)
+        self._option_policy_terms(tensordict, option_dist, out)
         return out
 
     def _option_policy_mask(self, tensordict: TensorDictBase) -> torch.Tensor | None:
@@ -138,12 +141,13 @@ class PPOCLoss(OptionLossBase):
         is_init = self._per_step(tensordict, self.tensor_keys.is_init).bool()
         return is_init | self._per_step(tensordict, self.tensor_keys.termination).bool()
 
-    def _option_policy_terms(self, tensordict: TensorDictBase, out: TensorDict) -> None:
+    def _option_policy_terms(
+        self, tensordict: TensorDictBase, dist: torch.distributions.Categorical, out: TensorDict
+    ) -> None:
         """PPO-clipped (or plain) policy gradient for pi_Omega on A^Omega = Q(s,w) - V(s)."""
         mask = self._option_policy_mask(tensordict)
         option = tensordict.get(self.tensor_keys.option)
         option_advantage = self._per_step(tensordict, self.tensor_keys.option_advantage).detach()
-        dist = self.values.option_dist(tensordict, None)
         log_prob = dist.log_prob(option)
         if self.clip_option_policy:
             old = self._per_step(tensordict, self.tensor_keys.option_log_prob)
