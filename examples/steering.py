@@ -134,13 +134,12 @@ def whole_period_mean(t: np.ndarray, x: np.ndarray, start: float, period: float)
 
 def simulate_runs(config: SnakeConfig, period: float, duration: float) -> dict[str, np.ndarray]:
     """Run the five snakes for ``duration`` s at K_f = 1; return time (T+1,), head and COM
-    positions (T+1, 5, 2), psi (T+1, 5, n), duty-slot flags (T+1,) and diverged flags (5,)."""
+    positions (T+1, 5, 2), psi (T+1, 5, n) and diverged flags (5,)."""
     sim = SnakeSim(config, len(RUNS))
     n_steps = int(np.ceil(duration / config.control_timestep - 1e-9))
     kf = np.ones(len(RUNS))
     sens = sim.sensors()
     head, com, psi = [sens["head_position"]], [centre_of_mass_xy(sim)], [sens["psi"]]
-    slot = [bool(in_duty_slot(0.0, period, DUTY_FRACTION))]
     diverged = np.zeros(len(RUNS), dtype=bool)
     for k in tqdm(range(n_steps), desc="steering", unit="step"):
         t_k = k * config.control_timestep
@@ -151,13 +150,11 @@ def simulate_runs(config: SnakeConfig, period: float, duration: float) -> dict[s
         head.append(sens["head_position"])
         com.append(centre_of_mass_xy(sim))
         psi.append(sens["psi"])
-        slot.append(bool(in_duty_slot(t_k, period, DUTY_FRACTION)))
     return {
         "t": np.arange(n_steps + 1) * config.control_timestep,
         "head": np.stack(head),
         "com": np.stack(com),
         "psi": np.stack(psi),
-        "slot": np.array(slot),
         "diverged": diverged,
     }
 
@@ -193,24 +190,24 @@ def plot_turn(path: Path, res: dict[str, np.ndarray], period: float, psi_periods
             ax.fill_between(
                 t[shown],
                 -1.05,
-                1.05,
-                where=res["slot"][shown],
+                1.4,
+                where=in_duty_slot(t[shown], period, DUTY_FRACTION),
                 color="0.85",
                 step="post",
                 label="u1 slot (1/12 period)",
             )
         ax.axhline(0.0, color="k", lw=0.6)
-        ax.set_ylim(-1.05, 1.05)
+        ax.set_ylim(-1.05, 1.4)
         ax.set_xlabel("time (s)")
         ax.set_ylabel(r"CPG output $\psi_i$ (normalised pressure)")
         ax.set_title(title)
-        ax.legend(fontsize=8, ncol=3, loc="upper right")
+        ax.legend(fontsize=8, ncol=5, loc="upper center")
     save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict:
     parser = make_parser("steering", __doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=40.0, help="simulated time (s)")
+    parser.add_argument("--duration", type=float, default=160.0, help="simulated time (s)")
     parser.add_argument("--transient", type=float, default=5.0, help="ignored start (s)")
     parser.add_argument("--control-dt", type=float, default=0.01, help="control interval (s)")
     args = parser.parse_args(argv)
