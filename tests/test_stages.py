@@ -5,7 +5,13 @@ from types import SimpleNamespace
 import pytest
 import torch
 from torch import nn
+from torchrl.envs import TransformedEnv
 
+from envs.four_rooms import FourRoomsEnv
+from optionrl import build_option_agent
+from optionrl.apps.builders import option_transforms
+from optionrl.modules import PART_NAMES
+from optionrl.objectives import PPOCLoss
 from optionrl.stages import AGENT_PARTS, PlateauSpec, PlateauTracker, Stage, StageSchedule
 
 
@@ -158,3 +164,54 @@ def test_bad_stage_configs():
         StageSchedule([Stage("s"), Stage("s")])
     with pytest.raises(ValueError, match="bad stage config"):
         Stage.from_config({"name": "s", "patience": 3})
+
+
+def test_part_names_match_the_agent():
+    assert set(AGENT_PARTS) == set(PART_NAMES)
+
+
+def test_real_agent_frozen_parts_get_no_gradient_from_ppoc_loss():
+    env = TransformedEnv(FourRoomsEnv(batch_size=4, max_steps=5), option_transforms(3))
+    agent = build_option_agent(104, env.full_action_spec_unbatched["action"], 3, hidden=(8,))
+    loss = PPOCLoss(agent)
+    schedule = StageSchedule(
+        [
+            Stage(
+                "s1",
+                train=("intra_option_policy", "critic"),
+                fixed_option=2,
+                termination_enabled=False,
+                max_frames=1,
+            ),
+            Stage("s2"),
+        ]
+    )
+
+    def grads_after_one_loss():
+        for p in agent.parameters():
+            p.grad = None
+        batch = env.rollout(12, agent.executor, break_when_any_done=False)
+        with torch.no_grad():
+            loss.value_estimator(batch)
+        out = loss(batch.reshape(-1))
+        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        return {
+            part: any(
+                p.grad is not None and p.grad.abs().sum() > 0 for p in agent.parameters_of(part)
+            )
+            for part in AGENT_PARTS
+        }, batch
+
+    schedule.apply(agent)
+    got, batch = grads_after_one_loss()
+    assert (batch["option"] == 2).all() and not batch["termination"].any()
+    assert got == {
+        "intra_option_policy": True,
+        "critic": True,
+        "termination": False,
+        "option_policy": False,
+    }
+    schedule.update(frames=1, episodes=0, metrics={})
+    schedule.apply(agent)
+    got, _ = grads_after_one_loss()
+    assert all(got.values()), got
