@@ -19,11 +19,12 @@ def make_option_transforms(
 
     At reset the primer writes ``prev_option = 0`` (int64, one per env); the executor ignores it
     because ``is_init`` is True there, then writes ``("next", prev_option) = w_t`` each step.
+    Works for unbatched, batched (``batch_size=[N]``) and ``SerialEnv``/``ParallelEnv`` envs.
     """
     if n_options < 1:
         raise ValueError(f"n_options must be >= 1, got {n_options}")
     spec = Categorical(n=n_options, shape=(), dtype=torch.int64)
     return Compose(
         InitTracker(init_key=is_init_key),
-        TensorDictPrimer({prev_option_key: spec}, default_value=0),
+        TensorDictPrimer({prev_option_key: spec}, default_value=0, expand_specs=True),
     )

@@ -59,6 +59,59 @@ class EpisodeIndexOptionNet(nn.Module):
         return 50.0 * nn.functional.one_hot(obs[..., 1].long(), K).float()
 
 
+class MatchBitEnv(EnvBase):
+    """Batched: observe one-hot(bit), reward 1 if action == bit; fixed-length episodes."""
+
+    def __init__(self, n_envs: int = 16, length: int = 8):
+        super().__init__(batch_size=[n_envs])
+        self.length = length
+        self.observation_spec = Composite(observation=Unbounded(shape=(n_envs, 2)), shape=(n_envs,))
+        self.action_spec = Categorical(2, shape=(n_envs,))
+        self.reward_spec = Unbounded(shape=(n_envs, 1))
+        flag = Categorical(2, shape=(n_envs, 1), dtype=torch.bool)
+        self.full_done_spec = Composite(
+            done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=(n_envs,)
+        )
+        self.bit = torch.zeros(n_envs, dtype=torch.long)
+        self.t = torch.zeros(n_envs, dtype=torch.long)
+
+    def _observation(self) -> torch.Tensor:
+        return torch.nn.functional.one_hot(self.bit, 2).float()
+
+    def _reset(self, tensordict):
+        mask = torch.ones(self.batch_size, dtype=torch.bool)
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict["_reset"].reshape(self.batch_size)
+        self.t[mask] = 0
+        self.bit[mask] = torch.randint(0, 2, (int(mask.sum()),))
+        false = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
+        return TensorDict(
+            observation=self._observation(),
+            done=false,
+            terminated=false.clone(),
+            truncated=false.clone(),
+            batch_size=self.batch_size,
+        )
+
+    def _step(self, tensordict):
+        reward = (tensordict["action"] == self.bit).float().unsqueeze(-1)
+        self.t += 1
+        self.bit = torch.randint(0, 2, self.batch_size)
+        truncated = (self.t >= self.length).unsqueeze(-1)
+        return TensorDict(
+            observation=self._observation(),
+            reward=reward,
+            done=truncated,
+            terminated=torch.zeros_like(truncated),
+            truncated=truncated,
+            batch_size=self.batch_size,
+        )
+
+    def _set_seed(self, seed):
+        torch.manual_seed(seed)
+        return seed
+
+
 def _collect(executor, lengths=(3, 5), frames_per_batch=40):
     def make(length):
         return lambda: TransformedEnv(EpisodeIndexEnv(length), make_option_transforms(K))
@@ -126,3 +179,18 @@ def test_executor_needs_the_option_transforms():
     td = TensorDict(observation=torch.zeros(2, 3), batch_size=[2])
     with pytest.raises(KeyError, match="make_option_transforms"):
         agent.executor(td)
+
+
+def test_option_state_in_a_batched_env():
+    """A batch-locked env with batch_size [N]: the primer expands, options persist per env."""
+    torch.manual_seed(0)
+    env = TransformedEnv(MatchBitEnv(n_envs=5, length=3), make_option_transforms(K))
+    agent = build_option_agent(2, Categorical(2), K, hidden=(8,))
+    collector = Collector(env, agent.executor, frames_per_batch=50, total_frames=50)
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert batch["option"].shape == (5, 10)
+    is_init = batch["is_init"].squeeze(-1)
+    assert torch.equal(is_init[:, 1:], batch["next", "done"].squeeze(-1)[:, :-1])
+    keep = ~is_init & ~batch["termination"]
+    assert torch.equal(batch["option"][keep], batch["prev_option"][keep])
