@@ -12,7 +12,9 @@ inside ``reward``; ``done`` and ``observe`` only read what that step produced. A
 
 Velocity. ``v`` in ``v_g`` and ``theta_g`` is the planar velocity of the snake's centre of mass,
 averaged over the control interval: ``v_t = (c_t - c_{t-1}) / dt`` with ``c`` the MuJoCo subtree
-COM of the head body (the whole snake) after the step. The head velocity swings sideways with
+COM of the head body (the whole snake). MuJoCo computes it at the start of the last physics
+substep, so ``c`` lags the final state by one substep (2 ms of a 50 ms control step) at both ends
+of the difference. The head velocity swings sideways with
 every undulation; the COM average is the "velocity of the robot" the paper means and keeps the
 starving and missing-goal rules from firing on the lateral wiggle.
 
