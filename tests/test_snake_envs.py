@@ -1,0 +1,139 @@
+"""The two faces of the snake (TorchRL SnakeEnv, dm_control OpenLoopLocomotion) on one core."""
+
+import logging
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from envs.snake import SnakeConfig, SnakeEnv, load
+
+
+def _step(env: SnakeEnv, td, action, kf):
+    td = td.clone()
+    td["action"] = torch.as_tensor(action, dtype=torch.float32)
+    td["kf"] = torch.as_tensor(kf, dtype=torch.float32)
+    return env.step(td)["next"]
+
+
+@pytest.mark.parametrize("batch_size", [1, 3])
+def test_check_env_specs(batch_size):
+    env = SnakeEnv(SnakeConfig(n_links=3), batch_size=batch_size)
+    check_env_specs(env, seed=0)
+    td = env.reset()
+    assert td["curvature"].shape == (batch_size, 3)
+    assert td["pressure"].shape == (batch_size, 6)
+    assert td["head_position"].dtype == torch.float32
+
+
+def test_dm_control_and_torchrl_faces_give_the_same_trajectory():
+    cfg = SnakeConfig()
+    dm_env = load(cfg)
+    timestep = dm_env.reset()
+    env = SnakeEnv(cfg, batch_size=2)
+    td = env.reset()
+    np.testing.assert_allclose(timestep.observation["psi"], td["psi"][0].numpy(), rtol=1e-6)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        a = rng.normal(0.0, 1.5, 4).astype(np.float32)
+        kf = np.float32(rng.uniform(0.45, 1.05))
+        timestep = dm_env.step(np.r_[a, kf].astype(np.float64))
+        td = _step(env, td, np.stack([a, a]), [kf, kf])
+        for key, value in timestep.observation.items():
+            np.testing.assert_allclose(td[key][0].numpy(), value, rtol=1e-5, atol=1e-6)
+        assert td["reward"][0, 0].item() == pytest.approx(timestep.reward, rel=1e-5, abs=1e-7)
+    np.testing.assert_allclose(env.sim.qpos[0], dm_env.physics.data.qpos, atol=1e-9)
+    np.testing.assert_array_equal(env.sim.qpos[0], env.sim.qpos[1])
+    assert np.abs(env.sim.qpos[0, :2]).max() > 0.01  # it actually moved
+
+
+def test_reward_is_head_velocity_along_start_heading():
+    env = SnakeEnv(batch_size=1)
+    td = env.reset()
+    for _ in range(5):
+        td = _step(env, td, np.zeros((1, 4)), [1.0])
+    vx, vy = env.sim.qvel[0, :2]
+    assert td["reward"].item() == pytest.approx(vx, rel=1e-5)  # start heading is +x
+    assert td["head_velocity"][0].numpy() == pytest.approx([vx, vy], rel=1e-5)
+
+
+def test_partial_reset_resets_only_selected_snakes():
+    env = SnakeEnv(batch_size=3)
+    td = env.reset()
+    for _ in range(20):
+        td = _step(env, td, np.zeros((3, 4)), np.ones(3))
+    before = env.sim.qpos.copy()
+    td["_reset"] = torch.tensor([[True], [False], [False]])
+    out = env.reset(td)
+    np.testing.assert_array_equal(env.sim.qpos[1:], before[1:])
+    np.testing.assert_allclose(out["head_position"][0].numpy(), [0.0, 0.0], atol=1e-12)
+    assert not out["done"].any()
+    assert np.abs(out["head_position"][1].numpy()).max() > 0.01
+
+
+def test_seeded_cpg_noise_is_reproducible():
+    def rollout(seed):
+        env = SnakeEnv(batch_size=2, randomize_cpg=True)
+        env.set_seed(seed)
+        td = env.reset()
+        for _ in range(10):
+            td = _step(env, td, np.zeros((2, 4)), np.ones(2))
+        return td["head_position"].numpy()
+
+    np.testing.assert_array_equal(rollout(3), rollout(3))
+    assert not np.allclose(rollout(3), rollout(4))
+
+
+def test_bad_inputs_raise_clear_errors():
+    env = SnakeEnv(batch_size=2)
+    td = env.reset()
+    with pytest.raises(ValueError, match=r"kf must lie in \[0.45, 1.05\]"):
+        _step(env, td, np.zeros((2, 4)), [1.0, 2.0])
+    with pytest.raises(ValueError, match="action must be finite"):
+        _step(env, td, np.full((2, 4), np.nan), [1.0, 1.0])
+    dm_env = load()
+    dm_env.reset()
+    with pytest.raises(ValueError, match=r"action must have shape \(5,\)"):
+        dm_env.step(np.zeros(4))
+
+
+def test_divergence_flags_resets_and_never_emits_nan(caplog):
+    env = SnakeEnv(batch_size=3)
+    td = env.reset()
+    for _ in range(5):
+        td = _step(env, td, np.zeros((3, 4)), np.ones(3))
+    env.sim.datas[1].qvel[:] = 1e12  # force an explosion of snake 1
+    with caplog.at_level(logging.WARNING, logger="envs.snake.simulator"):
+        out = _step(env, td, np.zeros((3, 4)), np.ones(3))
+    assert "diverged for snakes [1]" in caplog.text
+    assert out["diverged"].ravel().tolist() == [False, True, False]
+    assert out["done"].ravel().tolist() == [False, True, False]
+    assert out["terminated"].ravel().tolist() == [False, True, False]
+    assert out["reward"][1].item() == 0.0
+    for key in ("head_position", "head_velocity", "curvature", "psi", "pressure"):
+        assert torch.isfinite(out[key]).all()
+    np.testing.assert_allclose(out["head_position"][1].numpy(), [0.0, 0.0], atol=1e-12)
+    out = _step(env, out, np.zeros((3, 4)), np.ones(3))
+    assert not out["diverged"].any()  # the reset snake carries on
+
+
+def test_divergence_in_nan_state_is_caught(caplog):
+    env = SnakeEnv(batch_size=2)
+    td = env.reset()
+    env.sim.datas[0].qpos[0] = np.nan
+    with caplog.at_level(logging.WARNING):
+        out = _step(env, td, np.zeros((2, 4)), np.ones(2))
+    assert out["diverged"].ravel().tolist() == [True, False]
+    assert torch.isfinite(out["head_position"]).all()
+
+
+def test_dm_control_face_ends_episode_on_divergence():
+    dm_env = load()
+    dm_env.reset()
+    dm_env.step(np.r_[np.zeros(4), 1.0])
+    dm_env.physics.data.qvel[:] = 1e12
+    timestep = dm_env.step(np.r_[np.zeros(4), 1.0])
+    assert timestep.last() and timestep.discount == 0.0
+    assert all(np.isfinite(v).all() for v in timestep.observation.values())
+    assert dm_env.step(np.r_[np.zeros(4), 1.0]).first()  # dm_control resets after LAST
