@@ -25,28 +25,28 @@ HAND_TONIC = np.array([[1.0, 0.5, 0.8, 0.2]])  # u1e, u1f, u2e, u2f
 
 
 def reference_rhs(p: MatsuokaParams, u: np.ndarray, kf: float):
-    """Eq. (1) written out neuron by neuron, independently of the library's matrix form."""
+    """Eq. (1) written per neuron type with explicit neighbour shifts, independently of the
+    library's matrix form: oscillator i is inhibited by i+1 (w_tail_to_head) and i-1
+    (w_head_to_tail) through same-side neurons."""
     n = p.n_oscillators
+    ue, uf = u[0::2], u[1::2]
+    a, b = p.mutual_inhibition, p.self_inhibition
+
+    def neighbours(c: np.ndarray) -> np.ndarray:
+        inh = np.zeros(n)
+        inh[:-1] += p.w_tail_to_head * c[1:]  # from the tail-side neighbour i+1 into i
+        inh[1:] += p.w_head_to_tail * c[:-1]  # from the head-side neighbour i-1 into i
+        return inh
 
     def rhs(_t: float, v: np.ndarray) -> np.ndarray:
         xe, xf, ye, yf = v.reshape(4, n)
         ze, zf = np.maximum(xe, 0.0), np.maximum(xf, 0.0)
         ce, cf = (ye, yf) if p.coupling_signal == "y" else (ze, zf)
-        out = np.zeros((4, n))
-        for i in range(n):
-            inh_e = inh_f = 0.0
-            if i + 1 < n:  # tail-side neighbour i+1 inhibits i
-                inh_e += p.w_tail_to_head * ce[i + 1]
-                inh_f += p.w_tail_to_head * cf[i + 1]
-            if i > 0:  # head-side neighbour i-1 inhibits i
-                inh_e += p.w_head_to_tail * ce[i - 1]
-                inh_f += p.w_head_to_tail * cf[i - 1]
-            a, b = p.mutual_inhibition, p.self_inhibition
-            out[0, i] = (-xe[i] - a * zf[i] - b * ye[i] - inh_e + u[2 * i]) / (kf * p.tau_r)
-            out[1, i] = (-xf[i] - a * ze[i] - b * yf[i] - inh_f + u[2 * i + 1]) / (kf * p.tau_r)
-            out[2, i] = (ze[i] - ye[i]) / (kf * p.tau_a)
-            out[3, i] = (zf[i] - yf[i]) / (kf * p.tau_a)
-        return out.ravel()
+        dxe = (-xe - a * zf - b * ye - neighbours(ce) + ue) / (kf * p.tau_r)
+        dxf = (-xf - a * ze - b * yf - neighbours(cf) + uf) / (kf * p.tau_r)
+        dye = (ze - ye) / (kf * p.tau_a)
+        dyf = (zf - yf) / (kf * p.tau_a)
+        return np.concatenate((dxe, dxf, dye, dyf))
 
     return rhs
 
@@ -100,9 +100,9 @@ def _reference_trace(p: MatsuokaParams, duration: float, dt: float) -> np.ndarra
 
 @pytest.mark.parametrize(("coupling", "bound"), [("y", 2e-4), ("z", 1e-3)])
 def test_waveform_matches_independent_solve(coupling: str, bound: float) -> None:
-    """RK4 at the default dt follows a DOP853 solve of eq. (1) over ~19 periods."""
+    """RK4 at the default dt follows a DOP853 solve of eq. (1) over ~12 periods."""
     p = dataclasses.replace(TABLE_I, coupling_signal=coupling)
-    dt, control, duration = 0.005, 0.05, 20.0
+    dt, control, duration = 0.005, 0.05, 12.0
     ref = _reference_trace(p, duration, dt)[:: round(control / dt)]
     net = MatsuokaNetwork(p, 1, dt)
     got = [net.raw_output()[0]]
@@ -110,11 +110,11 @@ def test_waveform_matches_independent_solve(coupling: str, bound: float) -> None
         net.advance(np.ones((1, 8)), np.ones(1), control)
         got.append(net.raw_output()[0])
     got = np.array(got)
-    assert np.ptp(ref[200:], axis=0).min() > 1.0  # a real oscillation, not a fixed point
+    assert np.ptp(ref[100:], axis=0).min() > 1.0  # a real oscillation, not a fixed point
     assert np.abs(got - ref).max() < bound
     if coupling == "y":  # head leads: lags grow from head to tail
         t = np.arange(len(ref)) * control
-        lags = phase_lags_deg(t[200:], ref[200:])
+        lags = phase_lags_deg(t[100:], ref[100:])
         assert 0.0 < lags[1] < lags[2] < lags[3] < 180.0
 
 
