@@ -12,7 +12,6 @@ room after ``--goal-change-every`` episodes and both agents must re-learn. Write
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import time
 from pathlib import Path
@@ -22,39 +21,31 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from hydra import compose, initialize_config_module
 
-from optionrl.apps.train import run
+from optionrl.apps.train import compose_config, run
+from optionrl.train.loggers import read_csv_scalar
 
 AGENTS = {"option-critic": "four_rooms_oc", "flat PPO": "four_rooms_ppo"}
 
 
-def read_scalar(run_dir: Path, name: str) -> np.ndarray:
-    """``[[frames, value], ...]`` of one scalar from the CSV logger."""
-    path = run_dir / "logs" / "optionrl" / "scalars" / f"{name}.csv"
-    with path.open() as f:
-        return np.array([[float(a), float(b)] for a, b in csv.reader(f)])
-
-
 def learning_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """(cumulative episodes, mean steps-to-goal of the episodes finished in each batch)."""
-    lengths = read_scalar(run_dir, "episode_length")
-    episodes = dict(read_scalar(run_dir, "episodes_total"))
+    lengths = read_csv_scalar(run_dir, "episode_length")
+    episodes = dict(read_csv_scalar(run_dir, "episodes_total"))
     return np.array([episodes[f] for f in lengths[:, 0]]), lengths[:, 1]
 
 
 def train_agent(experiment: str, run_dir: Path, overrides: list[str], seed: int) -> float:
-    with initialize_config_module(config_module="conf", version_base="1.3"):
-        cfg = compose(
-            "train",
-            overrides=[
-                f"experiment={experiment}",
-                f"run_dir={run_dir}",
-                f"seed={seed}",
-                "progress_bar=false",
-                *overrides,
-            ],
-        )
+    """Train one preset; return the wall time in seconds."""
+    cfg = compose_config(
+        [
+            f"experiment={experiment}",
+            f"run_dir={run_dir}",
+            f"seed={seed}",
+            "progress_bar=false",
+            *overrides,
+        ]
+    )
     start = time.perf_counter()
     run(cfg)
     return time.perf_counter() - start

@@ -16,6 +16,7 @@ from pathlib import Path
 import hydra
 import numpy as np
 import torch
+from hydra import compose, initialize_config_module
 from omegaconf import DictConfig, OmegaConf
 
 from optionrl.apps.builders import (
@@ -36,6 +37,12 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)  # noqa: NPY002 - third-party code draws from the global generator
     torch.manual_seed(seed)
+
+
+def compose_config(overrides: list[str], config_name: str = "train") -> DictConfig:
+    """The app's config with command-line style ``overrides``, for scripts and notebooks."""
+    with initialize_config_module(config_module="conf", version_base="1.3"):
+        return compose(config_name, overrides=overrides)
 
 
 def run(cfg: DictConfig) -> dict[str, float]:

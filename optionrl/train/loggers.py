@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import csv
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from torchrl.record.loggers import Logger, get_logger
 
 BACKENDS = ("csv", "tensorboard", "wandb", "mlflow", "none")
@@ -42,3 +44,14 @@ def log_scalars(logger: Logger | None, scalars: Mapping[str, float], step: int) 
         return
     for name, value in scalars.items():
         logger.log_scalar(name, float(value), step=step)
+
+
+def read_csv_scalar(
+    run_dir: str | Path, name: str, experiment_name: str = "optionrl"
+) -> np.ndarray:
+    """``[[step, value], ...]`` of one scalar written by the csv backend under ``run_dir``."""
+    path = Path(run_dir) / "logs" / experiment_name / "scalars" / f"{name}.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"no csv log for scalar {name!r} at {path}")
+    with path.open() as f:
+        return np.array([[float(step), float(value)] for step, value in csv.reader(f)])

@@ -1,0 +1,25 @@
+# @package _global_
+# Flat PPO baseline on Pendulum-v1: same MLP sizes, batch, optimiser and frame budget as PPOC.
+defaults:
+  - override /algo: ppo
+  - override /env: pendulum
+  - override /stage: single
+total_frames: 200_000
+algo:
+  hidden: [128, 128]
+  lr: 1.0e-3
+  critic_lr: 1.0e-3
+  gamma: 0.95
+  lmbda: 0.95
+  epochs: 10
+  minibatch_size: 256
+env:
+  num_envs: 8
+collector:
+  frames_per_batch: 2048
+checkpoint:
+  every: 20
+eval:
+  every: 10
+  episodes: 8
+  max_steps: 200
