@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from envs.snake import SnakeConfig
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
@@ -100,6 +102,19 @@ def test_whole_period_velocity_rejects_bad_windows(scripts):
         common.whole_period_velocity(t, x, start=1.0, window=1.0, period=1.5)
     with pytest.raises(ValueError, match="outside the trajectory"):
         common.whole_period_velocity(t, x, start=3.0, window=3.0, period=1.0)
+
+
+def test_map_grid_layout_and_batching(scripts):
+    """velocity[i, j] is the snake with amplitude i and K_f j, whatever the batch size."""
+    _, lm, _ = scripts
+    config = SnakeConfig()
+    run = lm.MapRun(transient=0.3, window=0.6, period_kf1=1.0)
+    u, kf = np.array([0.45, 0.75]), np.array([0.5, 0.6])
+    grid, diverged = lm.locomotion_map(config, run, u, kf, batch_size=3, workers=1)
+    assert grid.shape == (2, 2) and not diverged.any()
+    single, _ = lm.run_batch(config, run, np.array([u[1]]), np.array([kf[0]]))
+    np.testing.assert_allclose(grid[1, 0], single[0], rtol=1e-9, atol=1e-12)
+    assert len({round(v, 9) for v in grid.ravel()}) == 4  # four distinct samples
 
 
 # ------------------------------------------------------------------ steering inputs / turn rate
