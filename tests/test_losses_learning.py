@@ -1,0 +1,47 @@
+"""End-to-end learning checks (slow): collector -> OptionGAE -> loss -> Adam actually learns."""
+
+import pytest
+import torch
+from test_executor import MatchBitEnv
+from torchrl.collectors import Collector
+from torchrl.data import Categorical
+from torchrl.envs import TransformedEnv
+
+from optionrl import make_option_transforms
+from optionrl.modules import build_option_agent
+from optionrl.objectives import OptionCriticLoss, PPOCLoss
+
+
+def _train(loss_cls, option_policy, iterations=12, **loss_kwargs):
+    torch.manual_seed(0)
+    env = TransformedEnv(MatchBitEnv(), make_option_transforms(2))
+    agent = build_option_agent(2, Categorical(2), 2, hidden=(32,), option_policy=option_policy)
+    loss = loss_cls(agent, **loss_kwargs)
+    optim = torch.optim.Adam(agent.parameters(), lr=1e-2)
+    collector = Collector(env, agent.executor, frames_per_batch=256, total_frames=256 * iterations)
+    rewards = []
+    for batch in collector:
+        rewards.append(batch["next", "reward"].mean().item())
+        loss.value_estimator(batch)
+        flat = batch.reshape(-1)
+        for _ in range(4):
+            for minibatch in flat[torch.randperm(flat.numel())].split(64):
+                out = loss(minibatch)
+                optim.zero_grad()
+                sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+                optim.step()
+    collector.shutdown()
+    return rewards
+
+
+@pytest.mark.slow
+def test_ppoc_learns_to_match_the_bit():
+    rewards = _train(PPOCLoss, "softmax", gamma=0.9, lmbda=0.95, entropy_coeff=0.001)
+    assert sum(rewards[:3]) / 3 < 0.7
+    assert sum(rewards[-3:]) / 3 > 0.9, rewards
+
+
+@pytest.mark.slow
+def test_option_critic_learns_to_match_the_bit():
+    rewards = _train(OptionCriticLoss, "epsilon_greedy", gamma=0.9, entropy_coeff=0.001)
+    assert sum(rewards[-3:]) / 3 > 0.9, rewards
