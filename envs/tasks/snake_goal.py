@@ -324,6 +324,11 @@ def make_snake_goal_env(
     if action_bound <= 0:
         raise ValueError(f"action_bound must be > 0, got {action_bound}")
     snake_config = _as(SnakeConfig, snake)
+    if fixed_kf is not None and not snake_config.kf_min <= fixed_kf <= snake_config.kf_max:
+        raise ValueError(
+            f"fixed_kf={fixed_kf} is outside the env's range "
+            f"[{snake_config.kf_min}, {snake_config.kf_max}]"
+        )
     goal_task = SnakeGoalTask(
         curriculum_from_config(curriculum),
         batch_size=num_envs,
@@ -339,7 +344,7 @@ def make_snake_goal_env(
     if fixed_kf is not None:
         transforms.append(ConstantAction("kf", fixed_kf))
     transforms += [
-        CatTensors(list(POLICY_KEYS), out_key="observation", del_keys=False),
+        CatTensors(list(POLICY_KEYS), out_key="observation", del_keys=False, sort=False),
         StepCounter(max_steps),
     ]
     env = TransformedEnv(base, Compose(*transforms))
