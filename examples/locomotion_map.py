@@ -191,6 +191,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--batch-size", type=int, default=50, help="snakes per SnakeSim batch")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     args = parser.parse_args(argv)
+    source = source_revision()  # before the simulation imports/uses the working tree
     if args.quick:
         args.n_amplitude, args.n_kf, args.transient, args.window = 2, 3, 1.0, 1.2
         args.workers = 1
@@ -246,7 +247,7 @@ def main(argv: list[str] | None = None) -> dict:
             "max": float(np.nanmax(velocity)),
             "mean": float(np.nanmean(velocity)),
         },
-        "source": source_revision(),
+        "source": source,
     }
     write_metrics(out / f"{PREFIX}_metrics.json", metrics)
     print_summary(

@@ -211,6 +211,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--transient", type=float, default=5.0, help="ignored start (s)")
     parser.add_argument("--control-dt", type=float, default=0.01, help="control interval (s)")
     args = parser.parse_args(argv)
+    source = source_revision()  # before the simulation imports/uses the working tree
     if args.quick:
         args.duration, args.transient, args.control_dt = 3.0, 0.5, 0.02
 
@@ -250,7 +251,7 @@ def main(argv: list[str] | None = None) -> dict:
         "snakes": len(RUNS),
         "wall_time_s": wall,
         "diverged": {name: bool(res["diverged"][b]) for b, name in enumerate(RUNS)},
-        "source": source_revision(),
+        "source": source,
     }
     write_metrics(out / f"{PREFIX}_metrics.json", metrics)
     print_summary(metrics, ("turn_rates", "duty_cycle_turns_clockwise", "wall_time_s"))
