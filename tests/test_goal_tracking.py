@@ -122,3 +122,17 @@ def test_missing_and_starving_fail_the_task():
     assert [f["missed"][0] for f in flags] == [False, False, False, True]
     assert task.counts["missed"] == 1 and task.counts["starved"] >= 1
     assert task.tracker.success_rate == 0.0
+
+
+def test_inactive_robots_are_not_advanced():
+    task = _task(miss_steps=1)
+    head = np.zeros((2, 2))
+    away = np.array([[-0.1, 0.0], [-0.1, 0.0]])  # both move away from their goals
+    active = np.array([True, False])
+    outs = [task.step(head, away, np.zeros(2), active=active) for _ in range(3)]
+    assert [o["missed"].tolist() for o in outs][1] == [True, False]
+    assert not any(o["task_done"][1] for o in outs)
+    assert task._task_steps[1] == 0 and task._fresh[1]
+    np.testing.assert_allclose(task.goal[1], [0.0, 1.0])
+    with pytest.raises(ValueError, match="active must have shape"):
+        task.step(head, away, np.zeros(2), active=np.array([True]))

@@ -1,0 +1,80 @@
+"""Benchmark of the snake goal env: control-step throughput and an untrained-policy baseline.
+
+    python -m envs.tasks.benchmark                # throughput for B = 1, 4, 8
+    python -m envs.tasks.benchmark --baseline 24576 --curriculum quick --num-envs 8
+
+``--baseline N`` rolls N frames with uniformly random actions and K_f in {0.5, 0.75, 1.0} (the
+quick experiment's options) and prints the curriculum level and task counts reached, so a
+training curve can be compared against what no learning achieves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
+
+KF_OPTIONS = torch.tensor([0.5, 0.75, 1.0])
+
+
+def _random_action(env, generator: torch.Generator):
+    td = env.full_action_spec.rand()
+    b = env.batch_size[0]
+    td["kf"] = KF_OPTIONS[torch.randint(len(KF_OPTIONS), (b,), generator=generator)]
+    return td
+
+
+def throughput(num_envs: int, steps: int, curriculum: str) -> float:
+    """Snake control steps per second (B snakes x steps / wall time) with random actions."""
+    env = make_snake_goal_env(num_envs, load_curriculum(curriculum), max_steps=10**6, seed=0)
+    gen = torch.Generator().manual_seed(0)
+    td = env.reset()
+    td.update(_random_action(env, gen))
+    env.step(td)
+    start = time.perf_counter()
+    for _ in range(steps):
+        td.update(_random_action(env, gen))
+        env.step(td)
+    return num_envs * steps / (time.perf_counter() - start)
+
+
+def baseline(frames: int, num_envs: int, curriculum: str, max_steps: int) -> dict[str, float]:
+    """Task metrics after ``frames`` frames of random actions (DR on, as in the quick run)."""
+    env = make_snake_goal_env(
+        num_envs,
+        load_curriculum(curriculum),
+        domain_randomization={"enabled": True},
+        max_steps=max_steps,
+        seed=0,
+    )
+    gen = torch.Generator().manual_seed(0)
+    td = env.reset()
+    for _ in range(frames // num_envs):
+        td.update(_random_action(env, gen))
+        _, td = env.step_and_maybe_reset(td)
+    return env.base_env.metrics()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=100, help="control steps per batch size")
+    parser.add_argument("--num-envs", type=int, nargs="+", default=[1, 4, 8])
+    parser.add_argument("--curriculum", default="quick")
+    parser.add_argument("--baseline", type=int, default=0, help="frames of the random baseline")
+    parser.add_argument("--max-steps", type=int, default=500)
+    args = parser.parse_args()
+    if args.baseline:
+        metrics = baseline(args.baseline, args.num_envs[0], args.curriculum, args.max_steps)
+        keys = ("task_level", "task_count", "task_reached", "task_starved", "task_missed")
+        print(" ".join(f"{k}={metrics[k]:.0f}" for k in keys))
+        return
+    for b in args.num_envs:
+        rate = throughput(b, args.steps, args.curriculum)
+        print(f"B={b}: {rate:.0f} snake control steps/s ({1e3 / rate:.2f} ms per snake step)")
+
+
+if __name__ == "__main__":
+    main()
