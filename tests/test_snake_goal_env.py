@@ -12,7 +12,7 @@ from torchrl.envs.utils import check_env_specs
 
 import envs.tasks
 from envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
-from optionrl.apps.builders import build_algorithm, build_env, n_options_of
+from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
 from optionrl.apps.train import run
 from optionrl.train.algorithms import check_policy_on_env
 from optionrl.train.checkpoint import load_checkpoint, save_checkpoint
@@ -84,6 +84,7 @@ def test_experiment_configs_build_env_and_policy(experiment):
     env = build_env(cfg.env, n_options=n_options_of(cfg), seed=0)
     algorithm = build_algorithm(cfg, env)
     check_policy_on_env(env, algorithm.policy, cfg.env.action_key)
+    build_schedule(cfg)  # stage/paper needs K_f = 1.0 among the option features
     if experiment == "snake_ppoc":
         assert 1.0 in cfg.env.option_features and list(cfg.algo.hidden) == [128, 128]
         assert cfg.env.factory.curriculum.levels[-1].goal_radius == 0.175
