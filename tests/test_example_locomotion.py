@@ -219,3 +219,11 @@ def test_source_revision_names_the_commit(scripts):
     assert rev["paths"] == ["envs/snake"]
     assert len(rev["commit"]) == 40 and int(rev["commit"], 16) >= 0
     assert isinstance(rev["uncommitted_changes"], bool)
+
+
+def test_write_metrics_is_strict_json(scripts, tmp_path):
+    common, _, _ = scripts
+    path = tmp_path / "m.json"
+    common.write_metrics(path, {"a": float("nan"), "b": np.float64(1.5), "c": [np.inf, 2]})
+    assert json.loads(path.read_text()) == {"a": None, "b": 1.5, "c": [None, 2]}
+    assert "NaN" not in path.read_text()
