@@ -20,6 +20,9 @@ def make_option_transforms(
     At reset the primer writes ``prev_option = 0`` (int64, one per env); the executor ignores it
     because ``is_init`` is True there, then writes ``("next", prev_option) = w_t`` each step.
     Works for unbatched, batched (``batch_size=[N]``) and ``SerialEnv``/``ParallelEnv`` envs.
+    Add it with ``TransformedEnv(env, make_option_transforms(K))`` or ``env.append_transform``;
+    torchrl 0.15 fails to resolve specs when this Compose is nested inside another Compose given
+    to ``TransformedEnv``.
     """
     if n_options < 1:
         raise ValueError(f"n_options must be >= 1, got {n_options}")

@@ -10,7 +10,8 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase, SerialEnv, TransformedEnv
+from torchrl.envs import ClipTransform, EnvBase, SerialEnv, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from optionrl import make_option_transforms
 from optionrl.modules import OptionExecutor, PolicyOverOptions, build_option_agent
@@ -26,6 +27,7 @@ class EpisodeIndexEnv(EnvBase):
         self.episode_length = episode_length
         self.episode = -1
         self.t = 0
+        self.received_actions: list[torch.Tensor] = []
         self.observation_spec = Composite(observation=Unbounded(shape=(3,)))
         self.action_spec = Bounded(-1.0, 1.0, shape=(1,))
         self.reward_spec = Unbounded(shape=(1,))
@@ -42,6 +44,7 @@ class EpisodeIndexEnv(EnvBase):
         return TensorDict(observation=self._obs(), done=false, terminated=false.clone())
 
     def _step(self, tensordict):
+        self.received_actions.append(tensordict["action"].clone())
         self.t += 1
         done = torch.tensor([self.t >= self.episode_length])
         return TensorDict(
@@ -194,3 +197,21 @@ def test_option_state_in_a_batched_env():
     assert torch.equal(is_init[:, 1:], batch["next", "done"].squeeze(-1)[:, :-1])
     keep = ~is_init & ~batch["termination"]
     assert torch.equal(batch["option"][keep], batch["prev_option"][keep])
+
+
+def test_clipped_gaussian_keeps_the_sampled_action_and_its_log_prob():
+    """distribution="normal" + ClipTransform: env gets clip(a), the data keeps a and log pi(a)."""
+    torch.manual_seed(0)
+    base = EpisodeIndexEnv(50)
+    env = TransformedEnv(base, make_option_transforms(K))
+    env.append_transform(ClipTransform(in_keys_inv=["action"], low=-1, high=1))
+    agent = build_option_agent(
+        3, Bounded(-1.0, 1.0, shape=(1,)), K, hidden=(8,), distribution="normal"
+    )
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        rollout = env.rollout(40, agent.executor)
+        log_prob = agent.policy.get_dist(rollout).log_prob(rollout["action"])
+    assert (rollout["action"].abs() > 1).any()
+    torch.testing.assert_close(rollout["action_log_prob"], log_prob)
+    received = torch.stack(base.received_actions)
+    torch.testing.assert_close(received, rollout["action"].clamp(-1, 1))

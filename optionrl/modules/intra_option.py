@@ -7,7 +7,10 @@ action is drawn and its log-probability stored under ``log_prob_key``.
 Distributions:
 
 * ``"tanh_normal"``: a = low + (high - low) (tanh(u) + 1) / 2, u ~ N(loc, scale) (squashed);
-* ``"normal"``: a ~ N(loc, scale) per dimension, unbounded (the environment must clip it);
+* ``"normal"``: a ~ N(loc, scale) per dimension, unbounded. For a *clipped* Gaussian append
+  ``torchrl.envs.ClipTransform(in_keys_inv=["action"], low=..., high=...)`` to the env: the env
+  receives the clipped action while the tensordict keeps the sampled one, so the stored
+  log-probability stays exact (the usual PPO practice, e.g. OpenAI Baselines' PPOC);
 * ``"categorical"``: a ~ Categorical(softmax(logits)) over ``n_actions``.
 """
 

@@ -58,8 +58,7 @@ class OptionLossBase(LossModule):
 
     default_keys = _AcceptedKeys
     default_value_estimator = "option_gae"
-    _value_estimator_keys = ("advantage", "value_target", "option_advantage", "option")
-    _value_estimator_keys += ("reward", "done", "terminated")
+    _value_estimator_keys = tuple(OptionGAE._AcceptedKeys.__dataclass_fields__)
 
     def __init__(
         self,
