@@ -68,16 +68,18 @@ class SnakeConfig:
     wheel_radius: float = 0.015
     wheel_mass: float = 0.004
     wheel_track: float = 0.032
-    # Calibrated together (sweeps of the batched simulator, constant tonic inputs 1, K_f grid
-    # 0.45-1.05): torque_per_psi in {0.01..0.04}, bend_stiffness in {0.03..0.08}, pressure_lag in
-    # {0.1, 0.15, 0.2}. These values give 0.13 m/s at K_f = 1 and 0.067 m/s at K_f = 0.45 with a
-    # peak link bend of about 1 rad; weaker torque or stiffer links crawl (< 0.05 m/s), stronger
-    # torque over-bends (> 2 rad) and the speed stops rising with K_f.
+    # Calibrated together with the batched simulator (constant tonic inputs 0.8 and 1, K_f grid
+    # 0.45-1.05 in 7 steps): torque_per_psi in {0.01..0.04}, bend_stiffness in {0.03..0.08},
+    # pressure_lag in {0.1..0.35}. Chosen: 0.10 m/s at K_f = 1 (paper 0.083 m/s), speed rising
+    # monotonically with K_f (0.049 -> 0.107 m/s at tonic 1, 0.036 -> 0.055 m/s at tonic 0.8),
+    # peak link bend about 0.9 rad. A shorter lag (0.15 s) flattens the K_f dependence at tonic
+    # 0.8; more torque over-bends (> 1.5 rad) and stiffer links crawl (< 0.05 m/s). Only the
+    # product torque_per_psi * max_pressure * tonic amplitude matters to first order.
     bend_stiffness: float = 0.05
     bend_damping: float = 0.002
-    pressure_lag: float = 0.15
+    pressure_lag: float = 0.25
     max_pressure: float = 8.0
-    torque_per_psi: float = 0.02
+    torque_per_psi: float = 0.025
     ground_friction: float = 0.8
     wheel_friction: float = 0.07
     # Ratchet wheels: head-first travel under the CPG's head-to-tail wave for every Table II

@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import logging
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
 import numpy as np
@@ -59,6 +60,8 @@ class SnakeSim:
         models, datas: optional per-snake ``MjModel``/``MjData`` (same layout as ``config``),
             e.g. a dm_control Physics' ``model.ptr``/``data.ptr`` or domain-randomised models.
         cpg_params: Matsuoka parameters (default Table I with ``config.n_links`` oscillators).
+        n_threads: threads that step the batch's physics in parallel (``mujoco.mj_step`` releases
+            the GIL); 1 steps all snakes in the calling thread. Results do not depend on it.
     """
 
     def __init__(
@@ -68,7 +71,10 @@ class SnakeSim:
         models: Sequence[mujoco.MjModel] | None = None,
         datas: Sequence[mujoco.MjData] | None = None,
         cpg_params: MatsuokaParams | None = None,
+        n_threads: int = 1,
     ) -> None:
+        if isinstance(n_threads, bool) or not isinstance(n_threads, int) or n_threads < 1:
+            raise ValueError(f"n_threads must be an int >= 1, got {n_threads!r}.")
         if models is None:
             if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
                 raise ValueError(f"batch_size must be an int >= 1, got {batch_size!r}.")
@@ -89,6 +95,9 @@ class SnakeSim:
         self.ctrl = np.zeros((self.batch_size, 2 * config.n_links))
         self._warnings_before = np.zeros(self.batch_size, dtype=np.int64)
         self.diverged = np.zeros(self.batch_size, dtype=bool)
+        chunks = np.array_split(np.arange(self.batch_size), min(n_threads, self.batch_size))
+        self._chunks = [c for c in chunks if c.size]
+        self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
         self.reset()
 
     # ----------------------------------------------------------------- reset
@@ -131,9 +140,16 @@ class SnakeSim:
 
     def step_physics(self) -> None:
         """``mujoco.mj_step(m, d, nstep=substeps)`` for every snake."""
-        nstep = self.config.n_substeps
-        for m, d in zip(self.models, self.datas, strict=True):
-            mujoco.mj_step(m, d, nstep)
+        if self._pool is None:
+            self._step_rows(range(self.batch_size))
+        else:
+            for future in [self._pool.submit(self._step_rows, c) for c in self._chunks]:
+                future.result()
+
+    def _step_rows(self, rows: Sequence[int]) -> None:
+        nstep, models, datas = self.config.n_substeps, self.models, self.datas
+        for i in rows:
+            mujoco.mj_step(models[i], datas[i], nstep)
 
     def end_step(self) -> np.ndarray:
         """Refresh the state arrays; detect diverged snakes (NaN/Inf state or a MuJoCo

@@ -37,6 +37,7 @@ class SnakeEnv(EnvBase):
         randomize_cpg: add seeded noise to the CPG state at every reset.
         models: optional per-snake ``MjModel`` list (e.g. domain randomisation); overrides
             ``batch_size``.
+        n_threads: threads stepping the batch's physics (see :class:`SnakeSim`).
         device: torch device of the output tensors.
     """
 
@@ -48,10 +49,13 @@ class SnakeEnv(EnvBase):
         cpg_params: MatsuokaParams | None = None,
         randomize_cpg: bool = False,
         models: Sequence[mujoco.MjModel] | None = None,
+        n_threads: int = 1,
         device: torch.device | str = "cpu",
     ) -> None:
         config = config or SnakeConfig()
-        sim = SnakeSim(config, batch_size=batch_size, models=models, cpg_params=cpg_params)
+        sim = SnakeSim(
+            config, batch_size, models=models, cpg_params=cpg_params, n_threads=n_threads
+        )
         super().__init__(device=device, batch_size=torch.Size([sim.batch_size]))
         self.config = config
         self.sim = sim

@@ -1,0 +1,101 @@
+"""Calibration of the soft snake against the paper's claims (DESIGN.md §5, paper Sec. IV).
+
+Constant tonic inputs slither head-first; straight-line speed at K_f = 1 is 0.05-0.15 m/s
+(paper: 0.083 m/s in simulation); speed rises with K_f over [0.45, 1.05] (Fig. ampfreqvel);
+biased amplitudes turn one way and the mirrored input the other; u1/u2 switching with a 1/12
+duty cycle of u1 turns clockwise (Fig. turn).
+"""
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from envs.snake import SnakeConfig, SnakeSim
+from envs.snake.openloop import heading_change, mean_velocity, rollout_tonic
+
+CFG = SnakeConfig()
+DT = CFG.control_timestep
+STEPS_PER_S = round(1.0 / DT)
+U1 = np.array([1.0, 0.0] * 4)
+U2 = np.array([0.0, 1.0] * 4)
+
+
+def test_slithers_head_first_with_constant_tonic_inputs():
+    sim = SnakeSim(CFG, batch_size=2)
+    tonic = np.stack([np.ones(8), np.full(8, 0.5)])
+    out = rollout_tonic(sim, tonic, 1.0, 10 * STEPS_PER_S)
+    assert out["diverged"] == 0
+    v = mean_velocity(out["head_position"], DT, skip=3 * STEPS_PER_S)
+    heading = out["heading"][3 * STEPS_PER_S :].mean(axis=0)
+    forward = v[:, 0] * np.cos(heading) + v[:, 1] * np.sin(heading)
+    assert np.all(forward > 0.01)  # moves the way the head points: head first
+    assert np.all(forward > 3 * np.abs(v[:, 1] * np.cos(heading) - v[:, 0] * np.sin(heading)))
+
+
+def test_straight_line_speed_at_kf_1_matches_paper_range():
+    sim = SnakeSim(CFG, batch_size=1)
+    out = rollout_tonic(sim, np.ones((1, 8)), 1.0, 16 * STEPS_PER_S)
+    speed = np.linalg.norm(mean_velocity(out["head_position"], DT, skip=4 * STEPS_PER_S))
+    assert 0.05 <= speed <= 0.15
+
+
+def _speed_grid(kfs: np.ndarray, amplitudes: tuple[float, ...], seconds: float) -> np.ndarray:
+    """Mean head speed (len(amplitudes), len(kfs)) with all tonic inputs equal (Fig. ampfreqvel)."""
+    sim = SnakeSim(CFG, batch_size=len(kfs) * len(amplitudes))
+    tonic = np.repeat(np.asarray(amplitudes), len(kfs))[:, None] * np.ones(8)
+    out = rollout_tonic(sim, tonic, np.tile(kfs, len(amplitudes)), round(seconds * STEPS_PER_S))
+    velocity = mean_velocity(out["head_position"], DT, skip=4 * STEPS_PER_S)
+    return np.linalg.norm(velocity, axis=1).reshape(len(amplitudes), len(kfs))
+
+
+def test_speed_rises_with_kf():
+    kfs = np.linspace(0.45, 1.05, 7)
+    (speed,) = _speed_grid(kfs, (1.0,), seconds=10.0)
+    assert spearmanr(kfs, speed).statistic > 0.8, speed
+    assert speed[-1] > 1.5 * speed[0]
+
+
+@pytest.mark.slow
+def test_speed_rises_with_kf_on_a_fine_grid_of_amplitudes():
+    kfs = np.linspace(0.45, 1.05, 13)
+    for row in _speed_grid(kfs, (0.8, 0.9, 1.0), seconds=14.0):
+        assert spearmanr(kfs, row).statistic > 0.8, row
+
+
+def test_biased_amplitudes_turn_and_mirrored_input_turns_the_other_way():
+    bias = np.array([0.4, 0.6, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5])
+    mirrored = np.array([0.6, 0.4, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5])
+    sim = SnakeSim(CFG, batch_size=2)
+    out = rollout_tonic(sim, np.stack([bias, mirrored]), 1.0, 16 * STEPS_PER_S)
+    turn = heading_change(out["heading"], window=2 * STEPS_PER_S, skip=2 * STEPS_PER_S)
+    # u1e < u1f biases psi_1 negative (flexor): the robot turns clockwise (paper Fig. turn a).
+    assert turn[0] < -0.3
+    assert turn[1] > 0.3
+
+
+def _duty_cycle_schedule(config: SnakeConfig, period: float = 0.96):
+    """u1 for 1/12 of every period, u2 for the rest (paper Sec. IV-A, Fig. turn b/d)."""
+    steps = round(period / config.control_timestep)
+    on = round(steps / 12)
+    assert on * 12 == steps, "choose a period that is 12 whole control steps"
+    return lambda t: U1 if t % steps < on else U2
+
+
+def test_duty_cycle_switching_turns_clockwise():
+    cfg = SnakeConfig(control_timestep=0.02)
+    sim = SnakeSim(cfg, batch_size=1)
+    out = rollout_tonic(sim, _duty_cycle_schedule(cfg), 1.0, 1500)
+    assert out["psi"][300:].mean() < -0.1  # longer flexor bending (Fig. turn d)
+    turn = heading_change(out["heading"], window=60, skip=120)
+    assert turn[0] < -0.5
+
+
+@pytest.mark.slow
+def test_duty_cycle_switching_makes_a_clockwise_circle():
+    cfg = SnakeConfig(control_timestep=0.02)
+    sim = SnakeSim(cfg, batch_size=1)
+    out = rollout_tonic(sim, _duty_cycle_schedule(cfg), 1.0, 10_000)
+    assert heading_change(out["heading"], window=60, skip=120)[0] < -2 * np.pi
+    path = out["head_position"][2000:, 0]
+    radius = np.linalg.norm(path - path.mean(axis=0), axis=1)
+    assert radius.std() < 0.1 * radius.mean()  # a closed circle, not a spiral
