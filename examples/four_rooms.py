@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     frames, change, max_steps = args.frames, args.goal_change_every, 500
     if args.quick:
-        frames, change, max_steps = 2048, 20, 100
+        frames, change, max_steps = 1024, 10, 100
     overrides = [
         f"total_frames={frames}",
         f"env.factory.goal_change_every={change}",

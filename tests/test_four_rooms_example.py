@@ -1,0 +1,47 @@
+"""examples/four_rooms.py: the quick run writes its figure and metrics; option-critic learns."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from optionrl.apps.train import compose_config, run
+from optionrl.train.loggers import read_csv_scalar
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "four_rooms.py"
+
+
+def load_example():
+    spec = importlib.util.spec_from_file_location("four_rooms_example", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_quick_run_writes_png_and_metrics(tmp_path):
+    metrics = load_example().main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "four_rooms.png").stat().st_size > 10_000
+    written = json.loads((tmp_path / "metrics.json").read_text())
+    assert written == metrics
+    for agent in ("option-critic", "flat PPO"):
+        assert written[agent]["episodes"] >= 1
+        assert 1 <= written[agent]["steps_to_goal_final"] <= 100  # quick max_steps = 100
+
+
+@pytest.mark.slow
+def test_option_critic_learns_short_paths(tmp_path):
+    """Uniformly random actions need 288 steps on average (measured: 64 walkers x 2000 steps,
+    500-step cap); after 60k frames option-critic reaches the east doorway in under 60."""
+    cfg = compose_config(
+        [
+            "experiment=four_rooms_oc",
+            f"run_dir={tmp_path}",
+            "total_frames=60000",
+            "env.factory.goal_change_every=null",
+            "progress_bar=false",
+        ]
+    )
+    run(cfg)
+    lengths = read_csv_scalar(tmp_path, "episode_length")[:, 1]
+    assert lengths[-20:].mean() < 60
