@@ -38,6 +38,13 @@ def test_factory_specs_and_observation_layout():
     torch.testing.assert_close(obs, torch.cat(parts, dim=-1))
 
 
+def test_longer_snake_has_longer_observation():
+    env = _env(num_envs=1, snake={"n_links": 6}, domain_randomization={"enabled": True})
+    td = env.rollout(2)
+    assert td["next", "observation"].shape == (1, 2, 4 + 2 * 6)
+    assert env.full_action_spec["action"].shape == (1, 6)
+
+
 def test_actions_are_clamped_and_fixed_kf_removes_the_kf_action():
     env = _env(fixed_kf=1.0)
     check_env_specs(env)

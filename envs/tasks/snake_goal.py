@@ -126,14 +126,13 @@ class SnakeGoalTask:
         )
         self.dr_config = domain_randomization or DomainRandomizationConfig(enabled=False)
         self.randomizer: DomainRandomizer | None = None
-        b, n = batch_size, snake_config.n_links
+        b = batch_size
         self.dr_values = {name: np.zeros(b) for name in (*PARAMETERS, "gravity_direction")}
         self.diverged_count = 0
         self._prev_com = np.zeros((b, 2))
         shapes = self.observation_shapes(snake_config)
         self._obs = {key: np.zeros((b, *shape)) for key, shape in shapes.items()}
         self._obs["prev_action"][:] = NEUTRAL_TONIC
-        self._n = n
 
     @property
     def batch_size(self) -> int:
@@ -186,7 +185,7 @@ class SnakeGoalTask:
         obs["com_velocity"][rows] = 0.0
         for key in EVENT_KEYS:
             obs[key][rows] = 0.0
-        self._fill_common(sim, head)
+        self._fill_common(head)
 
     def reward(self, sim: SnakeSim) -> np.ndarray:
         """Advance every goal task by this control step; paper Sec. V-B reward, (B,).
@@ -208,7 +207,7 @@ class SnakeGoalTask:
             obs["prev_action"][rows] = tonic[rows, 0::2]
         for name, key in zip(TASK_OUTCOMES, EVENT_KEYS, strict=True):
             obs[key][:, 0] = out[name]
-        self._fill_common(sim, head)
+        self._fill_common(head)
         return np.where(active, out["reward"], 0.0)
 
     def done(self, sim: SnakeSim) -> np.ndarray:
@@ -220,7 +219,7 @@ class SnakeGoalTask:
         obs["curvature"] = sensors.curvatures(sim.qpos, sim.layout)
         return obs
 
-    def _fill_common(self, sim: SnakeSim, head: np.ndarray) -> None:
+    def _fill_common(self, head: np.ndarray) -> None:
         self._obs["goal"][:] = self.tracking.goal
         self._obs["head_position"][:] = head
         self._obs["curriculum_level"][:] = self.tracking.level
