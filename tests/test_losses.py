@@ -351,6 +351,7 @@ def test_set_keys_renames_inputs_and_reaches_the_value_estimator():
     torch.testing.assert_close(out["loss_option_policy"], expected["loss_option_policy"])
     loss.make_value_estimator(gamma=0.5)
     assert loss.value_estimator.gamma == 0.5
+    assert loss.value_estimator.behaviour is loss.behaviour is not None
     assert loss.value_estimator.tensor_keys.option_advantage == "adv_omega"
     with pytest.raises(ValueError, match="not an accepted"):
         loss.set_keys(optoin="w")

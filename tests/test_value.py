@@ -54,15 +54,21 @@ def _as_tensordict(states, next_states, options, rewards, terminated, truncated)
     )
 
 
-def _reference(tables, rollout, gamma, lmbda, mode):
-    """Plain loop: delta = r + g (1-term) U(s', w) - Q(s, w); A = delta + g l (1-done) A'."""
+def _reference(tables, rollout, gamma, lmbda, mode, behaviour_beta=None, behaviour_option=None):
+    """Plain loop: delta = r + g (1-term) U(s', w) - Q(s, w); A = delta + g l (1-done) A'.
+
+    ``behaviour_beta`` replaces beta in U; ``behaviour_option`` makes V(s') = Q(s', option).
+    """
     _, beta_logits, q, omega = tables
     states, next_states, options, rewards, terminated, truncated = rollout
-    beta = 1 / (1 + np.exp(-beta_logits))
+    beta = 1 / (1 + np.exp(-beta_logits)) if behaviour_beta is None else behaviour_beta
     pi_omega = _softmax(omega)
 
     def v(s):
         return q[s].max() if mode == "max" else (pi_omega[s] * q[s]).sum()
+
+    def v_behaviour(s):
+        return v(s) if behaviour_option is None else q[s, behaviour_option]
 
     batch, time = states.shape
     adv = np.zeros((batch, time))
@@ -71,7 +77,7 @@ def _reference(tables, rollout, gamma, lmbda, mode):
         running = 0.0
         for t in reversed(range(time)):
             s, s1, w = states[b, t], next_states[b, t], options[b, t]
-            u = (1 - beta[s1, w]) * q[s1, w] + beta[s1, w] * v(s1)
+            u = (1 - beta[s1, w]) * q[s1, w] + beta[s1, w] * v_behaviour(s1)
             delta = rewards[b, t] + gamma * (0.0 if terminated[b, t] else u) - q[s, w]
             done = terminated[b, t] or truncated[b, t]
             running = delta + (0.0 if done else gamma * lmbda * running)
@@ -108,6 +114,37 @@ def test_option_gae_matches_python_loop(mode, lmbda):
     np.testing.assert_allclose(td["advantage"].squeeze(-1), adv, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(td["value_target"].squeeze(-1), target, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(td["option_advantage"].squeeze(-1), opt_adv, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("fixed_option", [None, 2])
+@pytest.mark.parametrize("termination_enabled", [True, False])
+def test_option_gae_honours_the_behaviour_overrides(termination_enabled, fixed_option):
+    """Stage 1 (beta = 0, fixed option): U(s', w) = Q(s', w) and V(s') = Q(s', fixed)."""
+    rng = np.random.default_rng(3)
+    tables = tuple(rng.normal(size=shape) for shape in [(S, K, A), (S, K), (S, K), (S, K)])
+    agent = tabular_agent(*tables)
+    agent.executor.termination_enabled = termination_enabled
+    agent.executor.fixed_option = fixed_option
+    rollout = _rollout(rng, batch=2, time=7)
+    td = _as_tensordict(*rollout)
+    OptionGAE(
+        gamma=0.9,
+        lmbda=0.7,
+        critic=agent.critic,
+        termination=agent.termination,
+        option_policy=agent.option_policy,
+        behaviour=agent.executor,
+    )(td)
+    adv, _, _ = _reference(
+        tables,
+        rollout,
+        0.9,
+        0.7,
+        "policy",
+        behaviour_beta=None if termination_enabled else np.zeros((S, K)),
+        behaviour_option=fixed_option,
+    )
+    np.testing.assert_allclose(td["advantage"].squeeze(-1), adv, rtol=1e-5, atol=1e-6)
 
 
 def test_truncation_bootstraps_but_termination_does_not():

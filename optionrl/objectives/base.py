@@ -94,6 +94,7 @@ class OptionLossBase(LossModule):
             raise ValueError(
                 f"loss_critic_type must be one of {LOSS_CRITIC_TYPES}, got {loss_critic_type!r}"
             )
+        self.behaviour = agent.executor if agent is not None else None
         self.policy = policy
         self.set_keys(action=policy.action_key, sample_log_prob=policy.log_prob_key)
         self.termination = termination
@@ -125,6 +126,7 @@ class OptionLossBase(LossModule):
             termination=self.termination,
             option_policy=self.option_policy,
             state_value=hyperparams.pop("state_value", self.state_value),
+            behaviour=hyperparams.pop("behaviour", self.behaviour),
         )
         if hyperparams:
             raise ValueError(f"unknown OptionGAE hyperparameters: {sorted(hyperparams)}")

@@ -40,7 +40,8 @@ class OptionCriticLoss(OptionLossBase):
         termination_margin: xi, the deliberation cost.
         loss_critic_type: ``"l2"`` (default), ``"smooth_l1"`` or ``"l1"``.
         state_value: V(s) = max_w Q(s, w) (``"max"``, default) or E_{pi_Omega} Q (``"policy"``).
-        gamma, lmbda: for the default :class:`OptionGAE` (``lmbda=1`` gives A2OC's n-step returns).
+        gamma, lmbda: for the default :class:`OptionGAE` (``lmbda=1`` gives A2OC's n-step
+            returns); built from an agent it honours ``agent.executor``'s stage overrides.
     """
 
     def __init__(

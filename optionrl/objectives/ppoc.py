@@ -53,7 +53,8 @@ class PPOCLoss(OptionLossBase):
         loss_critic_type: ``"smooth_l1"`` (TorchRL's PPO default), ``"l2"`` or ``"l1"``.
         normalize_advantage: standardise A_t over the batch (as TorchRL's PPO).
         state_value: V(s) = E_{pi_Omega} Q (``"policy"``) or max_w Q (``"max"``).
-        gamma, lmbda: for the default :class:`OptionGAE`, used when the input has no advantage.
+        gamma, lmbda: for the default :class:`OptionGAE`, used when the input has no advantage;
+            built from an agent it honours ``agent.executor``'s stage overrides.
     """
 
     def __init__(

@@ -10,6 +10,11 @@ With Q = Q_Omega, beta, pi_Omega evaluated with the current networks (no gradien
     value_target_t     = A_t + Q(s_t, w_t)
     option_advantage_t = Q(s_t, w_t) - V(s_t)
 
+Stage overrides of the behaviour (``behaviour`` = the acting :class:`OptionExecutor`): with
+``termination_enabled=False`` the behaviour never terminates, so beta(s', w) = 0 and U = Q; with
+``fixed_option`` pi_Omega is a point mass, so V(s') = Q(s', fixed). The targets then evaluate the
+policy that actually acted (paper Sec. VI-A stage 1: K_f fixed, beta = 0).
+
 A truncated (done, not terminated) step still bootstraps from U(s_{t+1}, w_t), where s_{t+1}
 is the ``("next", obs)`` entry. The recursion uses TorchRL's
 ``vec_generalized_advantage_estimate`` with ``state_value = Q(s_t, w_t)`` and
@@ -34,6 +39,7 @@ from torchrl.objectives.value.functional import (
 
 from optionrl import keys
 from optionrl.modules.critic import OptionValueCritic
+from optionrl.modules.executor import OptionExecutor
 from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
 from optionrl.modules.termination import TerminationHead
 
@@ -107,6 +113,8 @@ class OptionGAE(nn.Module):
         lmbda: GAE lambda (1.0 gives Monte-Carlo returns bootstrapped at the rollout end).
         critic, termination, option_policy: the agent's networks (evaluated without gradient).
         state_value: how V(s) is formed, ``"policy"`` (PPOC) or ``"max"`` (option-critic).
+        behaviour: the acting executor; its ``termination_enabled`` / ``fixed_option``
+            overrides are honoured in U(s', w) (see the module docstring).
     """
 
     @dataclass
@@ -130,6 +138,7 @@ class OptionGAE(nn.Module):
         termination: TerminationHead,
         option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy,
         state_value: StateValueMode = "policy",
+        behaviour: OptionExecutor | None = None,
     ):
         super().__init__()
         if not 0.0 <= gamma <= 1.0:
@@ -139,6 +148,7 @@ class OptionGAE(nn.Module):
         self.gamma = gamma
         self.lmbda = lmbda
         self.terms = OptionValueTerms(critic, termination, option_policy, state_value)
+        self.behaviour = behaviour
         self.tensor_keys = self._AcceptedKeys()
 
     def set_keys(self, **kwargs: str) -> None:
@@ -149,6 +159,18 @@ class OptionGAE(nn.Module):
                     f"{list(self._AcceptedKeys.__dataclass_fields__)}"
                 )
             setattr(self.tensor_keys, name, value)
+
+    def _behaviour_beta(self, tensordict: TensorDictBase, option: torch.Tensor) -> torch.Tensor:
+        """beta(s, w), or 0 where the behaviour has termination disabled."""
+        if self.behaviour is not None and not self.behaviour.termination_enabled:
+            return torch.zeros(option.shape, dtype=torch.get_default_dtype(), device=option.device)
+        return self.terms.beta(tensordict, option)
+
+    def _behaviour_state_value(self, tensordict: TensorDictBase, q: torch.Tensor) -> torch.Tensor:
+        """V(s), or Q(s, fixed) where the behaviour has a fixed option."""
+        if self.behaviour is not None and self.behaviour.fixed_option is not None:
+            return q[..., self.behaviour.fixed_option]
+        return self.terms.v_value(tensordict, q)
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -162,8 +184,8 @@ class OptionGAE(nn.Module):
         option = tensordict.get(tk.option)
         q = self.terms.q_values(tensordict)
         q_next = self.terms.q_values(next_td)
-        beta_next = self.terms.beta(next_td, option)
-        v_next = self.terms.v_value(next_td, q_next)
+        beta_next = self._behaviour_beta(next_td, option)
+        v_next = self._behaviour_state_value(next_td, q_next)
         u_next = (1.0 - beta_next) * gather_option(q_next, option) + beta_next * v_next
         q_taken = gather_option(q, option)
 
