@@ -95,6 +95,7 @@ class SnakeSim:
         self.ctrl = np.zeros((self.batch_size, 2 * config.n_links))
         self._warnings_before = np.zeros(self.batch_size, dtype=np.int64)
         self.diverged = np.zeros(self.batch_size, dtype=bool)
+        self._sensors: dict[str, np.ndarray] | None = None
         chunks = np.array_split(np.arange(self.batch_size), min(n_threads, self.batch_size))
         self._chunks = [c for c in chunks if c.size]
         self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
@@ -170,6 +171,7 @@ class SnakeSim:
         return bad.copy()
 
     def _refresh(self, rows: np.ndarray | None) -> None:
+        self._sensors = None
         rows = range(self.batch_size) if rows is None else rows
         for i in rows:
             d = self.datas[i]
@@ -193,7 +195,13 @@ class SnakeSim:
 
     def sensors(self) -> dict[str, np.ndarray]:
         """Batched observations (paper Sec. II): head position/velocity, heading, curvatures
-        kappa_i = delta_i / l_i, CPG outputs psi and chamber pressures."""
+        kappa_i = delta_i / l_i, CPG outputs psi and chamber pressures. Computed once per state
+        (cached until the next step or reset); treat the arrays as read-only."""
+        if self._sensors is None:
+            self._sensors = self._compute_sensors()
+        return self._sensors
+
+    def _compute_sensors(self) -> dict[str, np.ndarray]:
         return {
             "head_position": sensors.head_position(self.qpos),
             "head_velocity": sensors.head_velocity(self.qvel),

@@ -75,6 +75,12 @@ class OpenLoopLocomotion(base.Task):
         self.diverged = False
         super().initialize_episode(physics)
 
+    def observation_spec(self, physics: SnakePhysics) -> collections.OrderedDict:
+        return collections.OrderedDict(
+            (key, specs.Array(shape=shape, dtype=np.float64, name=key))
+            for key, shape in self.task.observation_shapes(self.config).items()
+        )
+
     def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
         n = self.config.n_links
         return specs.BoundedArray(

@@ -54,7 +54,7 @@ class ForwardLocomotion:
         self.start_heading[rows] = sim.sensors()["heading"][rows, 0]
 
     def observe(self, sim: SnakeSim) -> dict[str, np.ndarray]:
-        return sim.sensors()
+        return dict(sim.sensors())
 
     def reward(self, sim: SnakeSim) -> np.ndarray:
         direction = np.stack((np.cos(self.start_heading), np.sin(self.start_heading)), axis=1)

@@ -117,7 +117,7 @@ class SnakeEnv(EnvBase):
         out = self._observation(np.zeros(b, dtype=bool))
         false = torch.zeros(b, 1, dtype=torch.bool)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
-        return TensorDict(out, batch_size=self.batch_size).to(self.device)
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").detach().cpu().numpy()
@@ -135,7 +135,7 @@ class SnakeEnv(EnvBase):
             terminated=term.clone(),
             truncated=torch.zeros_like(term),
         )
-        return TensorDict(out, batch_size=self.batch_size).to(self.device)
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _set_seed(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)
