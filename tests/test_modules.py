@@ -3,6 +3,7 @@
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -195,3 +196,13 @@ def test_parts_by_name_and_freeze():
     assert not any(p.requires_grad for p in agent.parameters_of("intra_option_policy"))
     with pytest.raises(ValueError, match="unknown agent part"):
         agent.parameters_of("actor")
+
+
+def test_executor_composes_with_option_feature():
+    agent = build_option_agent(4, Bounded(-1, 1, shape=(2,)), 3, hidden=(8,))
+    kf = [0.5, 1.0, 1.5]
+    policy = TensorDictSequential(agent.executor, OptionFeature(kf, out_key="kf"))
+    assert "kf" in policy.out_keys and ("next", "prev_option") in policy.out_keys
+    with set_exploration_type(ExplorationType.RANDOM):
+        td = policy(_td())
+    assert torch.equal(td["kf"], torch.tensor(kf)[td["option"]])
