@@ -127,7 +127,8 @@ class OptionExecutor(TensorDictModuleBase):
                 "input; append optionrl.make_option_transforms(n_options) to the environment"
             )
         is_init = is_init.reshape(prev.shape)
-        check_option_index(torch.where(is_init, 0, prev), self.n_options)
+        prev = torch.where(is_init, 0, prev)  # the primer's reset value is ignored anyway
+        check_option_index(prev, self.n_options)
         deterministic = is_deterministic()
 
         q = None
@@ -137,7 +138,7 @@ class OptionExecutor(TensorDictModuleBase):
 
         obs = [tensordict.get(k) for k in self.termination.observation_keys]
         if self.termination_enabled:
-            beta = self.termination.prob(obs, torch.where(is_init, 0, prev))
+            beta = self.termination.prob(obs, prev)
         else:
             beta = torch.zeros(prev.shape, dtype=torch.get_default_dtype(), device=prev.device)
         terminate = (beta > 0.5) if deterministic else torch.bernoulli(beta).bool()
