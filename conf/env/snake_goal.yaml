@@ -12,7 +12,7 @@ factory:
   task: # GoalTrackingConfig: reward weights c_v, c_g and failure rules (paper Sec. V-B, VI)
     reward_velocity: 1.0
     reward_goal: 1.0
-    starve_speed: 0.005 # m/s
+    starve_speed: 0.002 # m/s (COM speed over a control step)
     starve_time: 0.06 # s (paper: 60 ms)
     miss_steps: 30 # control steps with v_g < 0 (paper: 30)
     max_task_time: 60.0 # s

@@ -43,7 +43,9 @@ class GoalTrackingConfig:
     Attributes:
         reward_velocity: ``c_v``.
         reward_goal: ``c_g``.
-        starve_speed: speed (m/s) below which the robot counts as not moving.
+        starve_speed: speed (m/s) below which the robot counts as not moving. The default,
+            0.002 m/s, never fired in a probe of 4 DR snakes slithering with a = 0 for 15 s
+            (their COM speed's 1st percentile was 0.005 m/s, the median 0.017 m/s).
         starve_time: seconds below ``starve_speed`` that end a task (paper: 60 ms).
         miss_steps: a task fails once ``v_g < 0`` for more than this many control steps (paper: 30).
         max_task_time: seconds after which an unfinished task fails.
@@ -53,7 +55,7 @@ class GoalTrackingConfig:
 
     reward_velocity: float = 1.0
     reward_goal: float = 1.0
-    starve_speed: float = 0.005
+    starve_speed: float = 0.002
     starve_time: float = 0.06
     miss_steps: int = 30
     max_task_time: float = 60.0
