@@ -54,8 +54,8 @@ def build_mjcf(config: SnakeConfig) -> mjcf.RootElement:
         "camera",
         name="tracking",
         mode="trackcom",
-        pos=[-0.2, -0.9, 0.75],
-        xyaxes=[1, 0, 0, 0, 0.64, 0.77],
+        pos=[-0.25, -0.6, 0.42],
+        xyaxes=[1, 0, 0, 0, 0.6, 0.8],
     )
     head.add("camera", name="top", mode="trackcom", pos=[-0.2, 0, 1.4], xyaxes=[1, 0, 0, 0, 1, 0])
     _add_module(head, "head", c.head_mass, c, material="head")

@@ -1,14 +1,13 @@
-"""Offscreen render of the soft snake mid-slither: ``python -m envs.snake.render [out.png]``.
+"""Offscreen render of the soft snake mid-slither.
 
-Needs an offscreen GL backend (``MUJOCO_GL=egl`` by default here, or ``osmesa``).
+``MUJOCO_GL=egl python -m envs.snake.render [docs/snake.png]`` (headless machines need an
+offscreen GL backend, ``egl`` or ``osmesa``, chosen before dm_control is imported).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 
