@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 import torch
-import yaml
+from omegaconf import OmegaConf
 from torchrl.envs import CatTensors, Compose, StepCounter, TransformedEnv
 
 from envs.snake import sensors
@@ -292,7 +292,7 @@ def load_curriculum(name: str) -> Curriculum:
     path = resources.files("conf") / "curriculum" / f"{name}.yaml"
     if not path.is_file():
         raise ValueError(f"no curriculum table {name!r}: {path} does not exist")
-    return curriculum_from_config(yaml.safe_load(path.read_text()))
+    return curriculum_from_config(OmegaConf.to_container(OmegaConf.create(path.read_text())))
 
 
 def make_snake_goal_env(
