@@ -1,5 +1,6 @@
 """Offscreen rendering of the snake (skipped without an offscreen GL backend)."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -7,11 +8,21 @@ from envs.snake import SnakeConfig
 from envs.snake.render import render_snake
 
 
-def test_render_small_image_shows_the_snake():
+def _gl_unavailable_reason() -> str | None:
     try:
-        image = render_snake(SnakeConfig(), seconds=0.5, width=160, height=90)
-    except Exception as error:  # no EGL/OSMesa: dm_control or mujoco fail to make a context
-        pytest.skip(f"no offscreen GL backend available (set MUJOCO_GL=egl or osmesa): {error}")
+        context = mujoco.GLContext(16, 16)
+        context.make_current()
+        context.free()
+    except Exception as error:  # backend libraries missing or no device
+        return f"no offscreen GL backend (set MUJOCO_GL=egl or osmesa): {error}"
+    return None
+
+
+def test_render_small_image_shows_the_snake():
+    reason = _gl_unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    image = render_snake(SnakeConfig(), seconds=0.5, width=160, height=90)
     assert image.shape == (90, 160, 3) and image.dtype == np.uint8
     r, g, b = (image[..., k].astype(int) for k in range(3))
     orange = (r > 150) & (r - b > 80) & (g > 60)  # the soft links' material
