@@ -165,3 +165,12 @@ def test_pressure_lag_time_constant_from_step_response(lag):
     t63 = t[k - 1] + (target - trace[k - 1]) / (trace[k] - trace[k - 1]) * cfg.timestep
     assert t63 == pytest.approx(lag, rel=0.01)
     np.testing.assert_allclose(trace, cfg.max_pressure * (1 - np.exp(-t / lag)), rtol=1e-9)
+
+
+def test_per_snake_max_pressure_scales_commands():
+    sim = SnakeSim(SnakeConfig(max_pressure=12.0), batch_size=2)
+    sim.max_pressure[1] = 6.0
+    sim.step(np.zeros((2, 4)), np.ones(2))
+    ctrl = np.stack([d.ctrl[sim.layout.chamber_ctrl] for d in sim.datas])
+    np.testing.assert_allclose(ctrl[1], 0.5 * ctrl[0], rtol=1e-12)
+    assert ctrl[0].max() > 0.0

@@ -93,6 +93,9 @@ class SnakeSim:
         self.qvel = np.zeros((self.batch_size, m0.nv))
         self.act = np.zeros((self.batch_size, m0.na))
         self.ctrl = np.zeros((self.batch_size, 2 * config.n_links))
+        # Per-snake max link pressure lambda (B, 1); domain randomisation may overwrite rows
+        # (together with models whose chamber ctrlrange admits the new value).
+        self.max_pressure = np.full((self.batch_size, 1), float(config.max_pressure))
         self._warnings_before = np.zeros(self.batch_size, dtype=np.int64)
         self.diverged = np.zeros(self.batch_size, dtype=bool)
         self._sensors: dict[str, np.ndarray] | None = None
@@ -112,7 +115,7 @@ class SnakeSim:
             mujoco.mj_resetData(m, d)
             mujoco.mj_forward(m, d)
         self.drive.reset(rows, rng)
-        self.ctrl[rows] = chamber_commands(self.drive.psi[rows], self.config.max_pressure)
+        self.ctrl[rows] = chamber_commands(self.drive.psi[rows], self.max_pressure[rows])
         for i in rows:
             self.datas[i].ctrl[ctrl_ids] = self.ctrl[i]
         self.diverged[rows] = False
@@ -133,7 +136,7 @@ class SnakeSim:
             psi = self.drive.advance(action, kf)
         else:
             psi = self.drive.advance_tonic(tonic, kf)
-        self.ctrl[:] = chamber_commands(psi, self.config.max_pressure)
+        self.ctrl[:] = chamber_commands(psi, self.max_pressure)
         ctrl_ids = self.layout.chamber_ctrl
         for i, d in enumerate(self.datas):
             d.ctrl[ctrl_ids] = self.ctrl[i]
