@@ -17,6 +17,7 @@ from optionrl.modules import (
     build_option_agent,
     freeze,
 )
+from optionrl.modules.executor import sample_categorical
 
 
 def _td(n=6, obs_dim=4, n_options=3, init=None):
@@ -206,3 +207,13 @@ def test_executor_composes_with_option_feature():
     with set_exploration_type(ExplorationType.RANDOM):
         td = policy(_td())
     assert torch.equal(td["kf"], torch.tensor(kf)[td["option"]])
+
+
+def test_gumbel_max_sampler_has_the_categorical_law():
+    torch.manual_seed(0)
+    probs = torch.tensor([0.1, 0.2, 0.3, 0.4, 0.0])
+    draws = sample_categorical(probs.log().expand(40000, 5))
+    freq = torch.bincount(draws, minlength=5).float() / draws.numel()
+    # 4 sigma of a binomial proportion with n = 40000 is < 0.01
+    torch.testing.assert_close(freq, probs, atol=0.01, rtol=0)
+    assert freq[-1] == 0

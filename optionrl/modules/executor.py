@@ -38,6 +38,15 @@ def is_deterministic() -> bool:
     return current is None or current in _DETERMINISTIC
 
 
+def sample_categorical(logits: torch.Tensor) -> torch.Tensor:
+    """w ~ softmax(logits) by the Gumbel-max trick: argmax_w (logits_w - log(-log u_w)), u ~ U[0,1).
+
+    Same law as ``Categorical.sample`` at a fraction of its cost for small batches.
+    """
+    gumbel = -torch.log(-torch.log(torch.rand_like(logits)))
+    return (logits + gumbel).argmax(-1)
+
+
 class OptionExecutor(TensorDictModuleBase):
     """Acting policy over options; see the module docstring for the per-step equations.
 
@@ -151,7 +160,7 @@ class OptionExecutor(TensorDictModuleBase):
             option_keys = getattr(self.option_policy, "observation_keys", [])
             option_obs = [tensordict.get(k) for k in option_keys]
             dist = self.option_policy.dist(option_obs, q)
-            drawn = dist.mode if deterministic else dist.sample()
+            drawn = dist.mode if deterministic else sample_categorical(dist.logits)
             option = torch.where(is_init | terminate, drawn, prev)
             option_log_prob = dist.log_prob(option)
 

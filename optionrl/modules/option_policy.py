@@ -46,7 +46,7 @@ class PolicyOverOptions(TensorDictModule):
                 f"option-policy network returned {logits.shape[-1]} logits, "
                 f"expected n_options={self.n_options}"
             )
-        return Categorical(logits=logits)
+        return Categorical(logits=logits, validate_args=False)
 
     def get_dist(self, tensordict: TensorDictBase) -> Categorical:
         return self.dist([tensordict.get(k) for k in self.observation_keys])
@@ -87,7 +87,7 @@ class EpsilonGreedyOptionPolicy(TensorDictModuleBase):
                 "EpsilonGreedyOptionPolicy needs Q_Omega(s, .): pass option_values "
                 "(give the executor / estimator a critic)"
             )
-        return Categorical(probs=self.probs(option_values.detach()))
+        return Categorical(probs=self.probs(option_values.detach()), validate_args=False)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict.set(self.out_keys[0], self.probs(tensordict.get(self.in_keys[0])))
