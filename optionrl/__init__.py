@@ -1,6 +1,23 @@
 """optionrl: option-critic algorithms (PPOC, option-critic) for TorchRL.
 
 Never imports ``envs``: environments plug in through TorchRL specs and transforms.
+
+Quick start (one PPOC iteration)::
+
+    env = TransformedEnv(my_env, make_option_transforms(n_options))   # is_init + prev_option
+    agent = build_option_agent(env.observation_spec, env.action_spec_unbatched, n_options)
+    loss = PPOCLoss(agent, clip_epsilon=0.2, termination_margin=0.01)
+    collector = Collector(env, agent.executor, frames_per_batch=2048, total_frames=...)
+    for batch in collector:                      # [*B, T], time last
+        loss.value_estimator(batch)              # OptionGAE: advantage, value_target, ...
+        for minibatch in batch.reshape(-1).split(256):
+            out = loss(minibatch)
+            sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+            ...
+
+Stage overrides: ``agent.executor.fixed_option = i`` and ``agent.executor.termination_enabled =
+False`` change the behaviour (the estimator follows them); ``agent.set_trainable(part, False)``
+freezes ``"intra_option_policy"``, ``"termination"``, ``"option_policy"`` or ``"critic"``.
 """
 
 from optionrl import keys
