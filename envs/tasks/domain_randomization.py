@@ -118,9 +118,8 @@ class DomainRandomizer:
         self._head = model.body("head").id
         self._tail = model.body("tail").id
         self._modules = np.array([model.body(f"module{i}").id for i in range(1, c.n_links)])
-        modules = ["head", *[f"module{i}" for i in range(1, c.n_links)], "tail"]
-        wheel_joints = [f"{m}_wheel_{side}" for m in modules for side in ("left", "right")]
-        self._wheel_dofs = np.array([model.joint(j).dofadr[0] for j in wheel_joints])
+        wheels = [j for j in range(model.njnt) if "_wheel_" in model.joint(j).name]
+        self._wheel_dofs = model.jnt_dofadr[wheels]
         chambers = [f"{ch}{i}" for i in range(1, c.n_links + 1) for ch in ("extensor", "flexor")]
         self._chambers = np.array([model.actuator(a).id for a in chambers])
         self._nominal_inertia = model.body_inertia.copy()
@@ -156,14 +155,7 @@ class DomainRandomizer:
             model.body_inertia[body] = self._nominal_inertia[body] * (
                 mass / self._nominal_mass[body]
             )
-        total = c.total_mass + (
-            values["head_mass"]
-            - c.head_mass
-            + values["tail_mass"]
-            - c.tail_mass
-            + (c.n_links - 1) * (values["module_mass"] - c.module_mass)
-        )
-        load = total * GRAVITY / (2 * c.n_modules)
+        load = model.body_mass.sum() * GRAVITY / len(self._wheel_dofs)
         model.dof_frictionloss[self._wheel_dofs] = values["wheel_friction"] * load * c.wheel_radius
         gain = c.torque_per_psi * values["max_pressure"] / c.max_pressure
         model.actuator_gainprm[self._chambers, 0] = gain
