@@ -1,5 +1,6 @@
 """Option modules: networks, encodings, executor behaviour switches, agent factory, errors."""
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -117,7 +118,9 @@ def test_termination_disabled_never_switches_and_fixed_option_overrides():
     with set_exploration_type(ExplorationType.RANDOM):
         td = agent.executor(_td())
     assert (td["option"] == 1).all() and (td["option_log_prob"] == 0).all()
-    for bad in (3, -1, 1.0):
+    agent.executor.fixed_option = np.int64(2)
+    assert agent.executor.fixed_option == 2 and type(agent.executor.fixed_option) is int
+    for bad in (3, -1, 1.0, True):
         with pytest.raises(ValueError, match="fixed_option"):
             agent.executor.fixed_option = bad
 

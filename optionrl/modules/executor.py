@@ -18,6 +18,8 @@ default outside collectors): b_t = [beta_t > 0.5], w_t = argmax pi_Omega, a_t = 
 
 from __future__ import annotations
 
+from numbers import Integral
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import InteractionType, TensorDictModuleBase, interaction_type
@@ -121,11 +123,12 @@ class OptionExecutor(TensorDictModuleBase):
 
     @fixed_option.setter
     def fixed_option(self, value: int | None) -> None:
-        if value is not None and not (isinstance(value, int) and 0 <= value < self.n_options):
+        valid = isinstance(value, Integral) and not isinstance(value, bool)
+        if value is not None and not (valid and 0 <= value < self.n_options):
             raise ValueError(
                 f"fixed_option must be None or an int in [0, {self.n_options - 1}], got {value!r}"
             )
-        self._fixed_option = value
+        self._fixed_option = None if value is None else int(value)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         prev = tensordict.get(self.prev_option_key, None)
