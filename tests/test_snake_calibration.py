@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from envs.snake import SnakeConfig, SnakeSim
+from envs.snake import SnakeConfig, SnakeSim, build_model
 from envs.snake.openloop import heading_change, mean_velocity, rollout_tonic
 
 CFG = SnakeConfig()
@@ -30,6 +30,30 @@ def test_slithers_head_first_with_constant_tonic_inputs():
     forward = v[:, 0] * np.cos(heading) + v[:, 1] * np.sin(heading)
     assert np.all(forward > 0.01)  # moves the way the head points: head first
     assert np.all(forward > 3 * np.abs(v[:, 1] * np.cos(heading) - v[:, 0] * np.sin(heading)))
+
+
+def _forward_speed(out: dict[str, np.ndarray], skip: int) -> np.ndarray:
+    """Mean head speed along the head's own heading, (B,)."""
+    v = np.diff(out["head_position"], axis=0) / DT
+    h = out["heading"][1:]
+    return (v[..., 0] * np.cos(h) + v[..., 1] * np.sin(h))[skip:].mean(axis=0)
+
+
+def test_head_first_over_table_ii_ground_friction_range():
+    configs = [SnakeConfig(ground_friction=mu) for mu in (0.1, 0.8, 1.5)]
+    sim = SnakeSim(CFG, models=[build_model(c) for c in configs])
+    out = rollout_tonic(sim, np.ones((3, 8)), 1.0, 10 * STEPS_PER_S)
+    assert np.all(_forward_speed(out, skip=3 * STEPS_PER_S) > 0.03)
+
+
+def test_ratchet_wheels_outrun_free_wheels_at_low_kf():
+    """Why the ratchet is the default wheel model: free wheels barely move at K_f = 0.45."""
+    configs = [SnakeConfig(wheel_model=m) for m in ("ratchet", "free")]
+    speeds = []
+    for cfg in configs:
+        out = rollout_tonic(SnakeSim(cfg, batch_size=1), np.ones((1, 8)), 0.45, 10 * STEPS_PER_S)
+        speeds.append(_forward_speed(out, skip=3 * STEPS_PER_S)[0])
+    assert speeds[0] > 0.03 and abs(speeds[1]) < 0.01
 
 
 def test_straight_line_speed_at_kf_1_matches_paper_range():

@@ -82,10 +82,11 @@ class SnakeConfig:
     torque_per_psi: float = 0.025
     ground_friction: float = 0.8
     wheel_friction: float = 0.07
-    # Ratchet wheels: head-first travel under the CPG's head-to-tail wave for every Table II
-    # ground friction probed (0.1, 0.8, 1.5); free wheels also go head-first at K_f = 1 but crawl
-    # (< 0.01 m/s at K_f = 0.45, ~0 with tonic 0.5), so the ratchet reading of the paper's
-    # "one direction wheels" is the default.
+    # Ratchet wheels: head-first travel under the CPG's head-to-tail wave over the whole Table II
+    # ground friction range (0.1, 0.8, 1.5 tested). Free wheels also go head-first at K_f = 1
+    # but crawl at K_f = 0.45 (< 0.01 m/s vs 0.05 m/s), so the ratchet reading of the paper's
+    # "one direction wheels" is the default. Low ground friction (0.1-0.3) makes the head swing
+    # widely (about +-2 rad at K_f = 1) and faster; 1.5 flattens the K_f dependence.
     wheel_model: str = "ratchet"
     ratchet_damping: float = 0.01
     ratchet_max_torque: float = 1.0
