@@ -85,6 +85,12 @@ def test_seeded_cpg_noise_is_reproducible():
     assert not np.allclose(rollout(3), rollout(4))
 
 
+def test_float32_kf_at_the_range_ends_is_accepted():
+    env = SnakeEnv(batch_size=2)
+    td = _step(env, env.reset(), np.zeros((2, 4)), np.array([0.45, 1.05], dtype=np.float32))
+    assert torch.isfinite(td["psi"]).all()
+
+
 def test_bad_inputs_raise_clear_errors():
     env = SnakeEnv(batch_size=2)
     td = env.reset()

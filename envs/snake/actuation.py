@@ -59,7 +59,8 @@ class CpgDrive:
         kf = np.asarray(kf, dtype=np.float64)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}.")
-        if np.any(kf < self.config.kf_min - 1e-9) or np.any(kf > self.config.kf_max + 1e-9):
+        tol = 1e-6  # float32 K_f values (e.g. float32(0.45) < 0.45) must pass
+        if np.any(kf < self.config.kf_min - tol) or np.any(kf > self.config.kf_max + tol):
             raise ValueError(
                 f"kf must lie in [{self.config.kf_min}, {self.config.kf_max}], got {kf}; "
                 "clip K_f to the configured range."
