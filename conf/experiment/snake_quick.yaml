@@ -6,7 +6,7 @@ defaults:
   - override /env: snake_goal
   - override /stage: single
   - override /logger: csv
-total_frames: 24_576
+total_frames: 40_960
 progress_bar: false
 algo:
   n_options: 3

@@ -4,8 +4,9 @@
     python -m envs.tasks.benchmark --baseline 24576 --curriculum quick --num-envs 8
 
 ``--baseline N`` rolls N frames with uniformly random actions and K_f in {0.5, 0.75, 1.0} (the
-quick experiment's options) and prints the curriculum level and task counts reached, so a
-training curve can be compared against what no learning achieves.
+quick experiment's options) and prints the curriculum level and task counts reached and the
+return per ``--max-steps`` steps, so a training curve can be compared against what no learning
+achieves.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ def throughput(num_envs: int, steps: int, curriculum: str) -> float:
 
 
 def baseline(frames: int, num_envs: int, curriculum: str, max_steps: int) -> dict[str, float]:
-    """Task metrics after ``frames`` frames of random actions (DR on, as in the quick run)."""
+    """Task metrics after ``frames`` frames of random actions (DR on, as in the quick run), and
+    the mean reward per step times ``max_steps`` (comparable to the trainer's episode_return)."""
     env = make_snake_goal_env(
         num_envs,
         load_curriculum(curriculum),
@@ -52,10 +54,13 @@ def baseline(frames: int, num_envs: int, curriculum: str, max_steps: int) -> dic
     )
     gen = torch.Generator().manual_seed(0)
     td = env.reset()
+    total_reward = 0.0
     for _ in range(frames // num_envs):
         td.update(_random_action(env, gen))
-        _, td = env.step_and_maybe_reset(td)
-    return env.base_env.metrics()
+        out, td = env.step_and_maybe_reset(td)
+        total_reward += out["next", "reward"].sum().item()
+    per_step = total_reward / (frames // num_envs * num_envs)
+    return env.base_env.metrics() | {"episode_return": per_step * max_steps}
 
 
 def main() -> None:
@@ -69,7 +74,8 @@ def main() -> None:
     if args.baseline:
         metrics = baseline(args.baseline, args.num_envs[0], args.curriculum, args.max_steps)
         keys = ("task_level", "task_count", "task_reached", "task_starved", "task_missed")
-        print(" ".join(f"{k}={metrics[k]:.0f}" for k in keys))
+        print(" ".join(f"{k}={metrics[k]:.0f}" for k in keys), end=" ")
+        print(f"episode_return={metrics['episode_return']:.1f}")
         return
     for b in args.num_envs:
         rate = throughput(b, args.steps, args.curriculum)
