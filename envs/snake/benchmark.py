@@ -8,12 +8,16 @@ Keys (control steps per second, one control step = ``config.n_substeps`` physics
 - ``batched_threads``: the same with the physics of the batch split over ``--threads`` threads.
 - ``dm_control_wrapper``: TorchRL ``DMControlWrapper`` around the dm_control face in a
   ``SerialEnv`` (one snake).
+
+All numbers are wall-clock; ``load_average_1min_at_start`` records how busy the machine was
+(other processes competing for the cores lower every number, threads most).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import mujoco
@@ -106,6 +110,8 @@ def main(argv: list[str] | None = None) -> dict:
         "batched_threads": {},
         "threads": args.threads,
         "substeps_per_control_step": config.n_substeps,
+        "cpu_count": os.cpu_count(),
+        "load_average_1min_at_start": round(os.getloadavg()[0], 2),
     }
     for batch in (1, 4, 16, 64):
         steps = max(5, budget * 4 // max(batch, 4))
