@@ -143,3 +143,26 @@ def test_dm_control_face_ends_episode_on_divergence():
     assert timestep.last() and timestep.discount == 0.0
     assert all(np.isfinite(v).all() for v in timestep.observation.values())
     assert dm_env.step(np.r_[np.zeros(4), 1.0]).first()  # dm_control resets after LAST
+
+
+def test_threaded_physics_gives_identical_results():
+    def rollout(n_threads):
+        env = SnakeEnv(batch_size=4, n_threads=n_threads)
+        td = env.reset()
+        rng = np.random.default_rng(5)
+        for _ in range(10):
+            td = _step(env, td, rng.normal(0, 1, (4, 4)), rng.uniform(0.45, 1.05, 4))
+        return env.sim.qpos.copy()
+
+    np.testing.assert_array_equal(rollout(1), rollout(2))
+
+
+@pytest.mark.parametrize("n_links", [2, 6])
+def test_other_link_counts_step_and_move(n_links):
+    env = SnakeEnv(SnakeConfig(n_links=n_links), batch_size=1)
+    td = env.reset()
+    for _ in range(40):
+        td = _step(env, td, np.zeros((1, n_links)), [1.0])
+    assert td["curvature"].shape == (1, n_links)
+    assert not td["diverged"].any()
+    assert np.abs(td["curvature"].numpy()).max() > 0.5  # the links bend
