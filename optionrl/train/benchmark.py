@@ -1,0 +1,57 @@
+"""Trainer throughput: ``python -m optionrl.train.benchmark [--quick]`` prints one JSON object.
+
+Trains ``experiment=four_rooms_oc`` and ``experiment=pendulum_ppoc`` for a fixed frame budget
+with ``torch_threads`` = 1 and 2 and reports training frames per second (collection + updates,
+no evaluation) of each. Needs the ``envs`` package (Four Rooms) next to optionrl.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import torch
+
+from optionrl.apps.train import compose_config, run
+
+
+def frames_per_second(experiment: str, frames: int, threads: int) -> float:
+    with tempfile.TemporaryDirectory() as run_dir:
+        cfg = compose_config(
+            [
+                f"experiment={experiment}",
+                f"run_dir={run_dir}",
+                f"total_frames={frames}",
+                f"torch_threads={threads}",
+                "eval.every=0",
+                "logger=none",
+                "progress_bar=false",
+            ]
+        )
+        start = time.perf_counter()
+        run(cfg)
+        return frames / (time.perf_counter() - start)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args(argv)
+    budgets = {"four_rooms_oc": 2048, "pendulum_ppoc": 4096}
+    if args.quick:
+        budgets = {"four_rooms_oc": 512, "pendulum_ppoc": 2048}
+    default_threads = torch.get_num_threads()
+    result = {
+        f"{exp}/threads={t}": round(frames_per_second(exp, frames, t), 1)
+        for exp, frames in budgets.items()
+        for t in (1, 2)
+    }
+    torch.set_num_threads(default_threads)
+    print(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    main()
