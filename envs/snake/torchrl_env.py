@@ -138,5 +138,5 @@ class SnakeEnv(EnvBase):
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _set_seed(self, seed: int | None) -> None:
+        """Seed the env's own randomness (the CPG reset noise when ``randomize_cpg``)."""
         self._rng = np.random.default_rng(seed)
-        torch.manual_seed(seed if seed is not None else torch.seed())
