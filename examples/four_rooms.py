@@ -91,7 +91,9 @@ def main(argv: list[str] | None = None) -> dict:
             "steps_to_goal_after_move_start": window_mean(episodes, steps, change, change * 1.1),
             "steps_to_goal_final": float(steps[-max(1, len(steps) // 10) :].mean()),
         }
-    ax.axvline(change, color="k", ls="--", lw=1, label="goal moves")
+    last = max(metrics[label]["episodes"] for label in AGENTS)
+    for i, moved in enumerate(np.arange(change, last, change)):
+        ax.axvline(moved, color="k", ls="--", lw=1, label="goal moves" if i == 0 else None)
     ax.set_xlabel("episodes")
     ax.set_ylabel("steps to goal")
     ax.set_yscale("log")
