@@ -46,12 +46,13 @@ def main(argv: list[str] | None = None) -> dict:
     overrides = [f"total_frames={args.frames}", f"seed={args.seed}", "progress_bar=false"]
     if args.quick:
         overrides = [
-            "total_frames=1024",
-            "collector.frames_per_batch=512",
+            "total_frames=256",
+            "collector.frames_per_batch=128",
             "env.num_envs=2",
             "algo.epochs=1",
-            "eval.every=1",
+            "eval.every=2",
             "eval.episodes=1",
+            "eval.max_steps=50",  # a partial episode: the quick run checks plumbing only
             f"seed={args.seed}",
             "progress_bar=false",
         ]
