@@ -131,11 +131,12 @@ class Trainer:
 
     # ------------------------------------------------------------------ the loop
     def train(self) -> dict[str, float]:
-        """Run until ``total_frames`` (or ``max_iterations``); return the last metrics."""
+        """Run until ``total_frames`` (or ``max_iterations`` more iterations); return the last
+        metrics. Evaluates every ``eval_every`` iterations and after the last one."""
         s = self.settings
         collector = self._make_collector()
         bar = tqdm(total=s.total_frames, initial=self.frames, disable=not s.progress_bar)
-        start_iteration = self.iteration
+        start = self.iteration
         for batch in collector:
             self.iteration += 1
             self.frames += batch.numel()
@@ -144,7 +145,10 @@ class Trainer:
             self.episodes += int(metrics.get("episodes", 0))
             if self.schedule.update(self.frames, self.episodes, metrics):
                 self._apply_stage()
-            if s.eval_every and self.iteration % s.eval_every == 0:
+            last = self.frames >= s.total_frames or (
+                s.max_iterations is not None and self.iteration - start >= s.max_iterations
+            )
+            if s.eval_every and (self.iteration % s.eval_every == 0 or last):
                 metrics |= self.evaluate()
             metrics |= {"stage": float(self.schedule.index), "episodes_total": self.episodes}
             log_scalars(self.logger, metrics, step=self.frames)
@@ -156,7 +160,7 @@ class Trainer:
             )
             if self.iteration % s.checkpoint_every == 0:
                 self.save()
-            if s.max_iterations and self.iteration - start_iteration >= s.max_iterations:
+            if last:
                 break
         bar.close()
         collector.shutdown()
