@@ -188,9 +188,12 @@ class SnakeGoalTask:
         self._fill_common(head)
 
     def reward(self, sim: SnakeSim) -> np.ndarray:
-        """Advance every goal task by this control step; paper Sec. V-B reward, (B,).
+        """Advance every goal task by this control step and return its reward (B,):
 
-        Snakes that diverged in this step (already reset, see :meth:`reset`) are not advanced.
+            R = c_v |v_g| + c_g cos(theta_g) sum_{k=0}^{i} I(l_g < r_k) / r_k   (paper Sec. V-B)
+
+        with ``v_g`` the COM velocity on the goal direction and ``l_g = rho_g``. Snakes that
+        diverged in this step (already reset, see :meth:`reset`) are not advanced (reward 0).
         """
         head, heading = sensors.head_position(sim.qpos), sensors.heading(sim.qpos)
         com = com_position(sim)
