@@ -1,0 +1,144 @@
+"""Fig. trainresult: task level and average reward versus learning episodes (paper Sec. VI-A).
+
+Reads the csv logs that ``optionrl-train`` writes under each run directory and draws, for every
+run side by side (e.g. PPOC next to the PPO ablation):
+
+(a) the curriculum level versus the number of goal-reaching tasks ("episodes" in the paper's
+    sense: one goal each, see ``envs/tasks/snake_goal.py``), and
+(b) the average reward per control step of the episodes finished in each training batch,
+
+with the stage switch of a staged run (paper: K_f freed at ~3857 episodes) marked by a dashed
+line. ``metrics.json`` holds, per run, the final level, tasks and frames, the episode at which
+each level was first reached and the stage switches.
+
+    python examples/training_curves.py --runs outputs/snake_quick --out outputs/snake_quick/figures
+    python examples/training_curves.py --runs RUN_PPOC RUN_PPO --labels PPOC PPO
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+from _common import save_figure, write_metrics
+
+from optionrl.train.loggers import read_csv_scalar
+
+
+def aligned(run_dir: Path, name: str, steps: np.ndarray) -> np.ndarray:
+    """Values of scalar ``name`` at the logged frame counts ``steps`` (NaN where not logged)."""
+    try:
+        series = read_csv_scalar(run_dir, name)
+    except FileNotFoundError:
+        return np.full(len(steps), np.nan)
+    lookup = dict(zip(series[:, 0], series[:, 1], strict=True))
+    return np.array([lookup.get(step, np.nan) for step in steps])
+
+
+def load_run(run_dir: Path) -> dict[str, np.ndarray]:
+    """The per-iteration series of one run, aligned on its frame counter."""
+    try:
+        frames = read_csv_scalar(run_dir, "task_count")[:, 0]
+    except FileNotFoundError as err:
+        raise SystemExit(
+            f"{run_dir} has no task_count log: is it an optionrl-train run on the snake goal "
+            f"task with the csv logger? ({err})"
+        ) from err
+    series = {
+        name: aligned(run_dir, name, frames)
+        for name in ("task_count", "task_level", "episode_return", "episode_length", "stage")
+    }
+    series["frames"] = frames
+    series["reward_per_step"] = series["episode_return"] / series["episode_length"]
+    return series
+
+
+def level_firsts(tasks: np.ndarray, level: np.ndarray) -> dict[int, float]:
+    """Episode (task count) at which each curriculum level was first logged."""
+    firsts: dict[int, float] = {}
+    for t, lv in zip(tasks, level, strict=True):
+        if np.isfinite(lv):
+            firsts.setdefault(int(lv), float(t))
+    return firsts
+
+
+def stage_switches(tasks: np.ndarray, stage: np.ndarray) -> list[dict[str, float]]:
+    """Where the stage index changes: ``[{stage, episode}, ...]``."""
+    changes = np.flatnonzero(np.diff(np.nan_to_num(stage, nan=0.0)) != 0) + 1
+    return [{"stage": float(stage[i]), "episode": float(tasks[i])} for i in changes]
+
+
+def plot(runs: dict[str, dict[str, np.ndarray]], out: Path) -> None:
+    fig, (ax_level, ax_reward) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for i, (label, s) in enumerate(runs.items()):
+        color = f"C{i}"
+        ax_level.step(s["task_count"], s["task_level"], where="post", color=color, label=label)
+        ok = np.isfinite(s["reward_per_step"])
+        ax_reward.plot(
+            s["task_count"][ok], s["reward_per_step"][ok], "o-", ms=3, color=color, label=label
+        )
+        for switch in stage_switches(s["task_count"], s["stage"]):
+            for ax in (ax_level, ax_reward):
+                ax.axvline(switch["episode"], color=color, ls="--", lw=1)
+            ax_level.annotate(
+                f"stage {int(switch['stage']) + 1}: options free",
+                (switch["episode"], ax_level.get_ylim()[1]),
+                xytext=(4, -12),
+                textcoords="offset points",
+                color=color,
+                fontsize=8,
+            )
+    ax_level.set_ylabel("curriculum level")
+    ax_level.set_title("(a) task level")
+    ax_level.yaxis.get_major_locator().set_params(integer=True)
+    ax_reward.set_ylabel("average reward per step")
+    ax_reward.set_xlabel("learning episodes (goal-reaching tasks)")
+    ax_reward.set_title("(b) average learning score")
+    for ax in (ax_level, ax_reward):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right")
+    save_figure(fig, out / "training_curves.png")
+
+
+def summary(s: dict[str, np.ndarray]) -> dict[str, Any]:
+    finite_level = s["task_level"][np.isfinite(s["task_level"])]
+    return {
+        "frames": float(s["frames"][-1]),
+        "tasks": float(np.nanmax(s["task_count"])),
+        "final_level": float(finite_level[-1]) if finite_level.size else None,
+        "max_level": float(finite_level.max()) if finite_level.size else None,
+        "first_episode_at_level": level_firsts(s["task_count"], s["task_level"]),
+        "stage_switches": stage_switches(s["task_count"], s["stage"]),
+        "final_reward_per_step": float(s["reward_per_step"][np.isfinite(s["reward_per_step"])][-1])
+        if np.isfinite(s["reward_per_step"]).any()
+        else None,
+    }
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="training_curves.py", description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=Path, nargs="+", required=True, help="run directories")
+    parser.add_argument("--labels", nargs="+", help="legend labels (default: directory names)")
+    parser.add_argument("--out", type=Path, default=Path("outputs") / "training_curves")
+    args = parser.parse_args(argv)
+    labels = args.labels or [run.name for run in args.runs]
+    if len(labels) != len(args.runs):
+        parser.error(f"got {len(args.runs)} runs but {len(labels)} labels")
+    runs = {label: load_run(run) for label, run in zip(labels, args.runs, strict=True)}
+    plot(runs, args.out)
+    metrics = {label: summary(s) for label, s in runs.items()}
+    write_metrics(args.out / "metrics.json", metrics)
+    for label, m in metrics.items():
+        print(
+            f"{label}: level {m['final_level']} after {m['tasks']:.0f} tasks, "
+            f"{m['frames']:.0f} frames"
+        )
+    return metrics
+
+
+if __name__ == "__main__":
+    main()
