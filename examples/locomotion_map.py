@@ -143,8 +143,10 @@ def cell_edges(centres: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.linspace(lo, hi, centres.size + 1)
 
 
-def plot_map(path: Path, amplitudes: np.ndarray, kfs: np.ndarray, velocity: np.ndarray) -> None:
-    """Heatmap of forward velocity over (K_f, u) with a colorbar."""
+def plot_map(
+    path: Path, amplitudes: np.ndarray, kfs: np.ndarray, velocity: np.ndarray, caption: str
+) -> None:
+    """Heatmap of forward velocity over (K_f, u) with a colorbar; ``caption`` under the title."""
     fig, ax = plt.subplots(figsize=(6.0, 4.2))
     mesh = ax.pcolormesh(
         cell_edges(kfs, *KF_RANGE),
@@ -156,7 +158,10 @@ def plot_map(path: Path, amplitudes: np.ndarray, kfs: np.ndarray, velocity: np.n
     fig.colorbar(mesh, ax=ax, label="average forward COM velocity (m/s)")
     ax.set_xlabel("frequency ratio $K_f$")
     ax.set_ylabel("tonic amplitude $u_i^q$")
-    ax.set_title(f"Locomotion velocity over amplitude and $K_f$ ({velocity.size} samples)")
+    ax.set_title(
+        f"Locomotion velocity over amplitude and $K_f$ ({velocity.size} samples)\n{caption}",
+        fontsize=10,
+    )
     save_figure(fig, path)
 
 
@@ -167,16 +172,21 @@ def curve_rows(amplitudes: np.ndarray, targets: tuple[float, ...]) -> list[int]:
 
 
 def plot_curves(
-    path: Path, amplitudes: np.ndarray, kfs: np.ndarray, velocity: np.ndarray, rows: list[int]
+    path: Path,
+    amplitudes: np.ndarray,
+    kfs: np.ndarray,
+    velocity: np.ndarray,
+    rows: list[int],
+    caption: str,
 ) -> None:
-    """Velocity vs K_f for a few amplitudes (grid rows)."""
+    """Velocity vs K_f for a few amplitudes (grid rows); ``caption`` under the title."""
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
     colors = plt.cm.plasma(np.linspace(0.0, 0.85, len(rows)))
     for row, color in zip(rows, colors, strict=True):
         ax.plot(kfs, velocity[row], "o-", ms=2.5, color=color, label=f"u = {amplitudes[row]:.3f}")
     ax.set_xlabel("frequency ratio $K_f$")
     ax.set_ylabel("average forward COM velocity (m/s)")
-    ax.set_title("Velocity vs frequency ratio at fixed tonic amplitude")
+    ax.set_title(f"Velocity vs frequency ratio at fixed tonic amplitude\n{caption}", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(title="tonic amplitude")
     save_figure(fig, path)
@@ -205,9 +215,12 @@ def main(argv: list[str] | None = None) -> dict:
     wall = time.perf_counter() - start
 
     out: Path = args.out
-    plot_map(out / f"{PREFIX}_map.png", amplitudes, kfs, velocity)
+    caption = (
+        f"COM velocity along the initial heading, whole CPG periods after {args.transient:g} s"
+    )
+    plot_map(out / f"{PREFIX}_map.png", amplitudes, kfs, velocity, caption)
     rows = curve_rows(amplitudes, (0.4, REFERENCE_AMPLITUDE, 0.6, 0.7, 0.8))
-    plot_curves(out / f"{PREFIX}_velocity_vs_kf.png", amplitudes, kfs, velocity, rows)
+    plot_curves(out / f"{PREFIX}_velocity_vs_kf.png", amplitudes, kfs, velocity, rows, caption)
 
     ref = int(np.argmin(np.abs(amplitudes - REFERENCE_AMPLITUDE)))
     valid = ~diverged
@@ -242,6 +255,11 @@ def main(argv: list[str] | None = None) -> dict:
         "spearman_velocity_amplitude": spearman(
             np.broadcast_to(amplitudes[:, None], velocity.shape)[valid], velocity[valid]
         ),
+        "velocity_grid_m_s": {
+            "amplitude": amplitudes.tolist(),
+            "kf": kfs.tolist(),
+            "velocity": velocity.tolist(),
+        },
         "velocity_m_s": {
             "min": float(np.nanmin(velocity)),
             "max": float(np.nanmax(velocity)),

@@ -159,8 +159,11 @@ def simulate_runs(config: SnakeConfig, period: float, duration: float) -> dict[s
     }
 
 
-def plot_turn(path: Path, res: dict[str, np.ndarray], period: float, psi_periods: int) -> None:
-    """Fig. turn: (a, b) head trajectories, (c, d) psi_1..psi_n over the last periods."""
+def plot_turn(
+    path: Path, res: dict[str, np.ndarray], period: float, psi_periods: int, caption: str
+) -> None:
+    """Fig. turn: (a, b) head trajectories, (c, d) psi_1..psi_n over the last periods;
+    ``caption`` as the figure title."""
     fig, axes = plt.subplots(2, 2, figsize=(12.0, 8.0), gridspec_kw={"height_ratios": [1.3, 1]})
     groups = (
         ("biased_amplitude", "biased_amplitude_mirrored", "reference"),
@@ -202,6 +205,7 @@ def plot_turn(path: Path, res: dict[str, np.ndarray], period: float, psi_periods
         ax.set_ylabel(r"CPG output $\psi_i$ (normalised pressure)")
         ax.set_title(title)
         ax.legend(fontsize=8, ncol=5, loc="upper center")
+    fig.suptitle(caption, fontsize=11)
     save_figure(fig, path)
 
 
@@ -221,9 +225,6 @@ def main(argv: list[str] | None = None) -> dict:
     res = simulate_runs(config, period, args.duration)
     wall = time.perf_counter() - start
 
-    out: Path = args.out
-    plot_turn(out / f"{PREFIX}_turn.png", res, period, psi_periods=3)
-
     t = res["t"]
     psi_mean = whole_period_mean(t, res["psi"], args.transient, period)
     rates, bias = {}, {}
@@ -231,6 +232,13 @@ def main(argv: list[str] | None = None) -> dict:
         ok = not res["diverged"][b]
         rates[name] = turn_rate(t, res["com"][:, b], args.transient, period) if ok else np.nan
         bias[name] = psi_mean[b].tolist()
+    out: Path = args.out
+    caption = (
+        f"K_f = 1, CPG period P = {period:.3f} s; turn rate (COM chords over whole periods, "
+        f"+ = counter-clockwise): biased amplitude {rates['biased_amplitude']:+.3f} rad/s, "
+        f"biased duty cycle {rates['duty_cycle']:+.3f} rad/s"
+    )
+    plot_turn(out / f"{PREFIX}_turn.png", res, period, 3, caption)
     metrics = {
         "figure": "paper Fig. turn (a)-(d)",
         "turn_rate_definition": (
