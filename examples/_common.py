@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+import envs
 from envs.cpg import MatsuokaParams
 from envs.cpg.analysis import oscillation_period, simulate
 from envs.snake import SnakeSim
@@ -60,8 +61,10 @@ def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
 
 
 def source_revision(paths: tuple[str, ...] = ("envs",)) -> dict[str, Any]:
-    """Git HEAD commit of the repository and whether ``paths`` have uncommitted changes (the
-    figures depend on the working tree the script imported); None values if git is missing."""
+    """Git HEAD commit of the repository, whether ``paths`` have uncommitted changes (the
+    figures depend on the working tree the script imported) and where ``envs`` was imported
+    from (a snapshot outside the repository makes the working-tree status moot); None values
+    if git is missing."""
 
     def git(*args: str) -> str | None:
         try:
@@ -78,6 +81,7 @@ def source_revision(paths: tuple[str, ...] = ("envs",)) -> dict[str, Any]:
         "commit": commit,
         "paths": list(paths),
         "uncommitted_changes": None if status is None else bool(status),
+        "envs_imported_from": str(Path(envs.__file__).resolve().parent),
     }
 
 

@@ -219,6 +219,7 @@ def test_source_revision_names_the_commit(scripts):
     assert rev["paths"] == ["envs/snake"]
     assert len(rev["commit"]) == 40 and int(rev["commit"], 16) >= 0
     assert isinstance(rev["uncommitted_changes"], bool)
+    assert Path(rev["envs_imported_from"], "snake", "simulator.py").is_file()
 
 
 def test_write_metrics_is_strict_json(scripts, tmp_path):
