@@ -1,0 +1,37 @@
+"""Training machinery behind the apps: the loop, checkpoints, diagnostics, task hooks, loggers.
+
+Public API::
+
+    Trainer, TrainSettings, evaluate          # optionrl.train.trainer
+    Algorithm, build_option_algorithm, build_ppo_algorithm
+    save_checkpoint, load_checkpoint, CheckpointError
+    episode_stats, option_stats
+    collect_task_state, restore_task_state, task_metrics
+    make_logger, read_csv_scalar
+"""
+
+from optionrl.train.algorithms import Algorithm, build_option_algorithm, build_ppo_algorithm
+from optionrl.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from optionrl.train.diagnostics import episode_stats, option_stats
+from optionrl.train.loggers import make_logger, read_csv_scalar
+from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
+from optionrl.train.trainer import Trainer, TrainSettings, evaluate
+
+__all__ = [
+    "Algorithm",
+    "CheckpointError",
+    "TrainSettings",
+    "Trainer",
+    "build_option_algorithm",
+    "build_ppo_algorithm",
+    "collect_task_state",
+    "episode_stats",
+    "evaluate",
+    "load_checkpoint",
+    "make_logger",
+    "option_stats",
+    "read_csv_scalar",
+    "restore_task_state",
+    "save_checkpoint",
+    "task_metrics",
+]
