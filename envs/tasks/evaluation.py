@@ -1,0 +1,425 @@
+"""Goal-tracking evaluation scenarios of a trained snake policy (paper Sec. VI).
+
+Every scenario is a callable built by Hydra from ``conf/scenario/<name>.yaml``::
+
+    metrics: dict[str, float] = evaluator(env, policy, out_dir)
+
+with ``env`` the TorchRL goal-tracking env built from a checkpoint's config (option transforms
+appended) and ``policy`` the trained policy, run in deterministic mode (the mode of every
+distribution). Each writes ``metrics.json`` (and a PNG) into ``out_dir``.
+
+- :class:`FixedGoals`: per curriculum level ``i`` (held fixed, the tracker cannot advance),
+  goals drawn by the task's generator from a fixed seed: success rate, mean time to goal and
+  the mean COM speed while tracking (paper Sec. VI: 0.083 m/s in simulation, 0.092 m/s real).
+- :class:`MovingTarget`: the goal moves slowly along a line or circle arc ("the policy can also
+  follow the slowly moving target", paper Sec. VI); the head-to-target distance over time.
+- :class:`HeldoutPhysics`: :class:`FixedGoals` with the physics set explicitly to named
+  variants at and beyond the Table II bounds (ground friction, max pressure, masses).
+
+The one-step trace of a rollout (:func:`rollout_trace`) is shared with ``examples/trajectory.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+from matplotlib.figure import Figure
+from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from envs.snake import sensors
+from envs.tasks.curriculum import CurriculumTracker
+from envs.tasks.domain_randomization import PARAMETERS, DomainRandomizationConfig
+from envs.tasks.goal_tracking import TASK_OUTCOMES
+from envs.tasks.snake_goal import EVENT_KEYS, SnakeGoalEnv, SnakeGoalTask
+
+Policy = Callable[[Any], Any]
+#: Window of the evaluation tracker: never filled, so the level never moves.
+_NEVER = 2**62
+
+
+def goal_env(env: EnvBase) -> SnakeGoalEnv:
+    """The :class:`SnakeGoalEnv` under ``env``'s ``TransformedEnv`` layers."""
+    base = env
+    while isinstance(base, TransformedEnv):
+        base = base.base_env
+    if not isinstance(base, SnakeGoalEnv):
+        raise ValueError(
+            f"the goal-tracking evaluators need a natively batched SnakeGoalEnv under the "
+            f"transforms, got {type(base).__name__}; use env.batching=native"
+        )
+    return base
+
+
+@contextmanager
+def fixed_level(task: SnakeGoalTask, level: int) -> Iterator[None]:
+    """Hold the task's curriculum at ``level`` (its success window never fills) and restore
+    the learner's tracker afterwards."""
+    curriculum = task.tracking.tracker.curriculum
+    if not 0 <= level < len(curriculum):
+        raise ValueError(f"level must be in [0, {len(curriculum) - 1}], got {level}")
+    saved = task.tracking.tracker
+    tracker = CurriculumTracker(dataclasses.replace(curriculum, window=_NEVER))
+    tracker.level = level
+    task.tracking.tracker = tracker
+    try:
+        yield
+    finally:
+        task.tracking.tracker = saved
+
+
+def nominal_physics(task: SnakeGoalTask) -> dict[str, float]:
+    """The nominal value of every Table II parameter (gravity: no tilt)."""
+    c = task.snake_config
+    return {name: float(getattr(c, name)) for name in PARAMETERS if name != "gravity_angle"} | {
+        "gravity_angle": 0.0
+    }
+
+
+@contextmanager
+def fixed_physics(task: SnakeGoalTask, values: Mapping[str, float]) -> Iterator[None]:
+    """Give every snake exactly ``values`` (nominal elsewhere) at each reset: domain
+    randomisation with degenerate ranges ``[v, v]``; the task's DR config is restored after.
+
+    Takes effect at the next reset of the env."""
+    unknown = set(values) - set(PARAMETERS)
+    if unknown:
+        raise ValueError(f"unknown physics parameters {sorted(unknown)}; use {list(PARAMETERS)}")
+    physics = nominal_physics(task) | {k: float(v) for k, v in values.items()}
+    config = DomainRandomizationConfig(enabled=True, ranges={k: (v, v) for k, v in physics.items()})
+    saved = task.dr_config
+    task.dr_config = config
+    if task.randomizer is not None:
+        task.randomizer.config = config
+    try:
+        yield
+    finally:
+        task.dr_config = saved
+        if task.randomizer is not None:
+            task.randomizer.config = saved
+
+
+def model_physics(model: mujoco.MjModel, task: SnakeGoalTask) -> dict[str, float]:
+    """Read the Table II parameters back from a snake's ``MjModel`` (inverse of the DR writes:
+    floor sliding friction, shell masses, lambda = gain * lambda_nom / torque_per_psi)."""
+    c = task.snake_config
+    gain = model.actuator_gainprm[model.actuator("extensor1").id, 0]
+    return {
+        "ground_friction": float(model.geom_friction[model.geom("floor").id, 0]),
+        "head_mass": float(model.body_mass[model.body("head").id]),
+        "tail_mass": float(model.body_mass[model.body("tail").id]),
+        "module_mass": float(model.body_mass[model.body("module1").id]),
+        "max_pressure": float(gain * c.max_pressure / c.torque_per_psi),
+    }
+
+
+@dataclass
+class Trace:
+    """Per-step record of a rollout, arrays (T, B[, 2]); step ``k`` runs from ``k dt`` to
+    ``(k + 1) dt`` and its entries are the state at its end, the goal in force during it."""
+
+    dt: float
+    head: np.ndarray
+    goal: np.ndarray
+    rho: np.ndarray
+    speed: np.ndarray
+    reward: np.ndarray
+    kf: np.ndarray
+    option: np.ndarray
+    psi1: np.ndarray
+    events: dict[str, np.ndarray]
+    done: np.ndarray
+
+    @property
+    def time(self) -> np.ndarray:
+        """End time of every step, (T,) seconds."""
+        return self.dt * np.arange(1, len(self.head) + 1)
+
+
+def _numpy(td: Any, key: str, shape: tuple[int, ...]) -> np.ndarray:
+    value = td.get(key, None)
+    if value is None:
+        return np.full(shape, np.nan)
+    return value.detach().cpu().numpy().astype(np.float64).reshape(shape)
+
+
+def rollout_trace(
+    env: EnvBase,
+    policy: Policy,
+    steps: int,
+    before_step: Callable[[int], None] | None = None,
+) -> Trace:
+    """Reset ``env`` and run ``policy`` deterministically for ``steps`` control steps.
+
+    ``before_step(k)`` runs before the policy acts at step ``k`` (e.g. to move the goal).
+    ``kf`` and ``option`` are NaN when the policy does not output them (flat PPO, fixed K_f).
+    """
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    base = goal_env(env)
+    task, sim, b = base.task, base.sim, base.task.batch_size
+    rows: dict[str, list[np.ndarray]] = {}
+
+    def log(name: str, value: np.ndarray) -> None:
+        rows.setdefault(name, []).append(value)
+
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.reset()
+        for k in range(steps):
+            if before_step is not None:
+                before_step(k)
+            log("goal", task.tracking.goal.copy())
+            td = policy(td)
+            log("kf", _numpy(td, "kf", (b,)))
+            log("option", _numpy(td, "option", (b,)))
+            out, td = env.step_and_maybe_reset(td)
+            nxt = out.get("next")
+            log("head", _numpy(nxt, "head_position", (b, 2)))
+            log("rho", _numpy(nxt, "goal_state", (b, 4))[:, 0])
+            log("speed", np.linalg.norm(_numpy(nxt, "com_velocity", (b, 2)), axis=1))
+            log("reward", _numpy(nxt, "reward", (b,)))
+            log("done", _numpy(nxt, "done", (b,)) > 0.5)
+            log("psi1", np.array(sim.drive.psi[:, 0], dtype=np.float64))
+            for name, key in zip(TASK_OUTCOMES, EVENT_KEYS, strict=True):
+                log(name, _numpy(nxt, key, (b,)) > 0.5)
+    arrays = {name: np.stack(values) for name, values in rows.items()}
+    events = {name: arrays.pop(name) for name in TASK_OUTCOMES}
+    return Trace(dt=task.tracking.control_dt, events=events, **arrays)
+
+
+def task_outcomes(events: Mapping[str, np.ndarray], done: np.ndarray) -> list[tuple[str, int]]:
+    """``(outcome, duration in steps)`` of every goal task that ended in the trace.
+
+    A task starts at step 0 or right after the previous task of that snake ended; one cut by an
+    episode end (``done`` without an event) is abandoned and not listed."""
+    ended = np.zeros(done.shape, dtype=object)
+    for name in TASK_OUTCOMES:
+        ended[np.asarray(events[name], bool)] = name
+    out = []
+    for b in range(done.shape[1]):
+        start = 0
+        for k in range(done.shape[0]):
+            if ended[k, b]:
+                out.append((str(ended[k, b]), k + 1 - start))
+            if ended[k, b] or done[k, b]:
+                start = k + 1
+    return out
+
+
+def tracking_metrics(trace: Trace) -> dict[str, float]:
+    """Success rate of the ended tasks, mean time to goal (s) of the reached ones, the mean COM
+    speed (m/s) over all steps (a goal is always in force) and the outcome counts."""
+    outcomes = task_outcomes(trace.events, trace.done)
+    reached = [n for name, n in outcomes if name == "reached"]
+    counts = {name: sum(1 for o, _ in outcomes if o == name) for name in TASK_OUTCOMES}
+    return {
+        "tasks": float(len(outcomes)),
+        "success_rate": len(reached) / len(outcomes) if outcomes else math.nan,
+        "mean_time_to_goal_s": trace.dt * float(np.mean(reached)) if reached else math.nan,
+        "speed_mps": float(np.mean(trace.speed)),
+    } | {name: float(n) for name, n in counts.items()}
+
+
+def write_json(path: Path, metrics: Mapping[str, float]) -> None:
+    """``metrics`` as indented JSON; NaN (undefined, e.g. no task reached) becomes null."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    clean = {k: (v if math.isfinite(v) else None) for k, v in metrics.items()}
+    path.write_text(json.dumps(clean, indent=2) + "\n")
+
+
+def _save(fig: Figure, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+
+
+@dataclass
+class FixedGoals:
+    """Success rate, mean time to goal and speed per curriculum level on seeded goals.
+
+    Args:
+        steps: control steps per level.
+        levels: levels to evaluate (default: all).
+        seed: level ``i`` reseeds the env with ``seed + i``, so its goals are reproducible.
+    """
+
+    steps: int = 600
+    levels: Sequence[int] | None = None
+    seed: int = 0
+
+    def evaluate(self, env: EnvBase, policy: Policy) -> dict[str, float]:
+        """``level{i}/<metric>`` for every level and their mean ``all/<metric>``."""
+        task = goal_env(env).task
+        levels = self.levels
+        if levels is None:
+            levels = range(len(task.tracking.tracker.curriculum))
+        out: dict[str, float] = {}
+        for level in levels:
+            env.set_seed(self.seed + int(level))
+            with fixed_level(task, int(level)):
+                trace = rollout_trace(env, policy, self.steps)
+            out |= {f"level{level}/{k}": v for k, v in tracking_metrics(trace).items()}
+        for name in ("success_rate", "mean_time_to_goal_s", "speed_mps"):
+            values = [v for k, v in out.items() if k.endswith(f"/{name}") and math.isfinite(v)]
+            out[f"all/{name}"] = float(np.mean(values)) if values else math.nan
+        return out
+
+    def __call__(self, env: EnvBase, policy: Policy, out_dir: Path) -> dict[str, float]:
+        metrics = self.evaluate(env, policy)
+        write_json(Path(out_dir) / "metrics.json", metrics)
+        return metrics
+
+
+def target_path(
+    kind: str, start: np.ndarray, direction: float, speed: float, t: float, radius: float
+) -> np.ndarray:
+    """Target position at time ``t`` moving at ``speed`` from ``start`` (2,) with initial
+    direction angle ``direction``: ``line`` p = start + v t (cos d, sin d); ``arc`` (turning
+    left on radius R) p = c + R (sin(d + v t / R), -cos(d + v t / R)), c = start + R(-sin d, cos d).
+    """
+    if kind == "line":
+        return start + speed * t * np.array([math.cos(direction), math.sin(direction)])
+    if kind == "arc":
+        centre = start + radius * np.array([-math.sin(direction), math.cos(direction)])
+        phase = direction + speed * t / radius
+        return centre + radius * np.array([math.sin(phase), -math.cos(phase)])
+    raise ValueError(f"path must be 'line' or 'arc', got {kind!r}")
+
+
+@dataclass
+class MovingTarget:
+    """Track a goal moving along a line or arc; written into every snake's goal each step.
+
+    The target starts ``start_distance`` ahead of each snake's head after the reset and moves
+    at ``speed`` in the head direction (+ ``turn_deg``). During step ``k`` the goal is
+    ``p((k + 1) dt)``, so the error at the step's end is ``|h((k + 1) dt) - p((k + 1) dt)|``.
+    The policy sees it one step late (its observation is measured during the previous step:
+    ``speed * dt``, 1.5 mm at 0.03 m/s). Reaching the target does not stop it (a resampled
+    goal is overwritten before the next step).
+    """
+
+    path: str = "arc"
+    speed: float = 0.03
+    start_distance: float = 0.3
+    radius: float = 1.0
+    turn_deg: float = 0.0
+    steps: int = 1200
+    level: int | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        target_path(self.path, np.zeros(2), 0.0, self.speed, 0.0, 1.0)  # validates the kind
+        for name in ("speed", "start_distance", "radius"):
+            if getattr(self, name) < 0 or (name == "radius" and self.radius == 0):
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+    def evaluate(self, env: EnvBase, policy: Policy) -> tuple[Trace, dict[str, float]]:
+        base = goal_env(env)
+        task, sim = base.task, base.sim
+        dt = task.tracking.control_dt
+        starts: dict[int, tuple[np.ndarray, float]] = {}
+
+        def move(k: int) -> None:
+            if k == 0:  # just after the reset: the path starts ahead of each head
+                heading = sensors.heading(sim.qpos)
+                ahead = np.stack([np.cos(heading), np.sin(heading)], 1) * self.start_distance
+                begin = sensors.head_position(sim.qpos) + ahead
+                turn = math.radians(self.turn_deg)
+                starts.update({b: (begin[b], heading[b] + turn) for b in range(len(begin))})
+            for b, (start, direction) in starts.items():
+                task.tracking.goal[b] = target_path(
+                    self.path, start, direction, self.speed, (k + 1) * dt, self.radius
+                )
+
+        env.set_seed(self.seed)
+        level = task.tracking.tracker.level if self.level is None else self.level
+        with fixed_level(task, level):
+            trace = rollout_trace(env, policy, self.steps, before_step=move)
+        error = np.linalg.norm(trace.head - trace.goal, axis=-1)
+        metrics = {
+            "mean_error_m": float(error.mean()),
+            "final_error_m": float(error[-1].mean()),
+            "max_error_m": float(error.max()),
+            "initial_error_m": float(error[0].mean()),
+            "speed_mps": float(trace.speed.mean()),
+            "target_speed_mps": float(self.speed),
+        }
+        return trace, metrics
+
+    def __call__(self, env: EnvBase, policy: Policy, out_dir: Path) -> dict[str, float]:
+        trace, metrics = self.evaluate(env, policy)
+        out_dir = Path(out_dir)
+        write_json(out_dir / "metrics.json", metrics)
+        error = np.linalg.norm(trace.head - trace.goal, axis=-1)
+        fig = Figure(figsize=(6, 7))
+        ax_xy, ax_err = fig.subplots(2, 1, height_ratios=[2, 1])
+        for b in range(error.shape[1]):
+            (line,) = ax_xy.plot(*trace.head[:, b].T, lw=1, label=f"head {b}")
+            ax_xy.plot(*trace.goal[:, b].T, "--", color=line.get_color(), lw=1)
+            ax_err.plot(trace.time, error[:, b], color=line.get_color(), lw=1)
+        ax_xy.set(xlabel="x (m)", ylabel="y (m)", title="moving target (dashed) and head")
+        ax_xy.set_aspect("equal", adjustable="datalim")
+        ax_err.set(xlabel="t (s)", ylabel="head-target distance (m)")
+        _save(fig, out_dir / "moving_target.png")
+        return metrics
+
+
+#: Physics at and beyond the Table II bounds (paper Sec. VI); unnamed parameters stay nominal.
+DEFAULT_VARIANTS: dict[str, dict[str, float]] = {
+    "nominal": {},
+    "ground_friction_0.1": {"ground_friction": 0.1},
+    "ground_friction_1.5": {"ground_friction": 1.5},
+    "max_pressure_5psi": {"max_pressure": 5.0},
+    "light": {"module_mass": 0.035, "head_mass": 0.075, "tail_mass": 0.065},
+    "heavy": {"module_mass": 0.075, "head_mass": 0.125, "tail_mass": 0.085},
+}
+
+
+@dataclass
+class HeldoutPhysics:
+    """:class:`FixedGoals` metrics on each named physics variant (DR off, values exact);
+    ``<variant>/model/<parameter>`` records the values read back from the first snake's model."""
+
+    variants: Mapping[str, Mapping[str, float]] = dataclasses.field(
+        default_factory=lambda: dict(DEFAULT_VARIANTS)
+    )
+    steps: int = 600
+    levels: Sequence[int] | None = None
+    seed: int = 0
+
+    def evaluate(self, env: EnvBase, policy: Policy) -> dict[str, float]:
+        base = goal_env(env)
+        fixed_goals = FixedGoals(steps=self.steps, levels=self.levels, seed=self.seed)
+        out: dict[str, float] = {}
+        for name, values in self.variants.items():
+            with fixed_physics(base.task, dict(values)):
+                metrics = fixed_goals.evaluate(env, policy)
+                model = model_physics(base.sim.models[0], base.task)
+            out |= {f"{name}/{k}": v for k, v in metrics.items()}
+            out |= {f"{name}/model/{k}": v for k, v in model.items()}
+        return out
+
+    def __call__(self, env: EnvBase, policy: Policy, out_dir: Path) -> dict[str, float]:
+        metrics = self.evaluate(env, policy)
+        out_dir = Path(out_dir)
+        write_json(out_dir / "metrics.json", metrics)
+        names = list(self.variants)
+        fig = Figure(figsize=(7, 4))
+        ax_rate, ax_speed = fig.subplots(1, 2)
+        ax_rate.bar(names, [metrics[f"{n}/all/success_rate"] for n in names])
+        ax_speed.bar(names, [metrics[f"{n}/all/speed_mps"] for n in names])
+        ax_rate.set(ylabel="success rate", ylim=(0, 1))
+        ax_speed.set(ylabel="mean COM speed (m/s)")
+        for ax in (ax_rate, ax_speed):
+            ax.tick_params(axis="x", labelrotation=60)
+        _save(fig, out_dir / "heldout_physics.png")
+        return metrics
