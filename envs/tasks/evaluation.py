@@ -126,7 +126,13 @@ def model_physics(model: mujoco.MjModel, task: SnakeGoalTask) -> dict[str, float
 @dataclass
 class Trace:
     """Per-step record of a rollout, arrays (T, B[, 2]); step ``k`` runs from ``k dt`` to
-    ``(k + 1) dt`` and its entries are the state at its end, the goal in force during it."""
+    ``(k + 1) dt`` and its entries are the state at its end, the goal in force during it.
+
+    ``head`` head position, ``goal`` goal (m); ``rho`` the task's rho_g; ``speed`` COM speed
+    (m/s); ``reward``; ``kf`` and ``option`` the policy's K_f and option; ``psi1`` the CPG output
+    psi_1 read from the simulator after the step (after the auto-reset at an episode end);
+    ``events`` outcome name -> task ended so; ``done`` the physical episode ended.
+    """
 
     dt: float
     head: np.ndarray
@@ -318,9 +324,12 @@ class MovingTarget:
 
     def __post_init__(self) -> None:
         target_path(self.path, np.zeros(2), 0.0, self.speed, 0.0, 1.0)  # validates the kind
-        for name in ("speed", "start_distance", "radius"):
-            if getattr(self, name) < 0 or (name == "radius" and self.radius == 0):
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.speed < 0 or self.start_distance < 0:
+            raise ValueError(
+                f"speed and start_distance must be >= 0, got {self.speed}, {self.start_distance}"
+            )
+        if self.radius <= 0:
+            raise ValueError(f"radius must be > 0 m, got {self.radius}")
 
     def evaluate(self, env: EnvBase, policy: Policy) -> tuple[Trace, dict[str, float]]:
         base = goal_env(env)
