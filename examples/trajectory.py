@@ -5,8 +5,8 @@ the run) and policy the way ``optionrl-eval`` does, holds the checkpoint's curri
 runs the policy deterministically. Writes
 
 - ``trajresult.png``: the head path coloured by the step reward (red -> green), reached goals as
-  green circles of the level's radius, the goal in force at the end in red; below, the CPG output
-  psi_1(t) with option switches (dashed) and K_f (right axis);
+  green circles of the level's radius, failed ones dashed grey, the goal in force at the end
+  red; below, the CPG output psi_1(t) with option switches (dashed) and K_f (right axis);
 - ``simrealresult.png``: head x-y, x-t and y-t with the goal-reach times;
 - ``metrics.json``: goals reached, mean COM speed (paper: 0.083 m/s in simulation) and the
   two-phase check: mean K_f while far from the goal (rho_g above its median) vs near it; the paper
@@ -34,6 +34,7 @@ from envs.tasks.evaluation import (
     rollout_trace,
     tracking_metrics,
 )
+from envs.tasks.goal_tracking import TASK_OUTCOMES
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
 from optionrl.train.checkpoint import load_checkpoint
 from optionrl.train.task_hooks import restore_task_state
@@ -62,10 +63,12 @@ def load_run(
 
 
 def single_snake(steps: int) -> dict[str, Any]:
-    """Env overrides: one snake, DR off, the run inside one physical episode."""
+    """Env overrides: one snake, DR off, the run inside one physical episode. (Checkpoints store
+    the config resolved, so ``factory.num_envs`` no longer follows ``num_envs``: set both.)"""
     return {
         "num_envs": 1,
         "factory": {
+            "num_envs": 1,
             "max_steps": steps + 1,
             "domain_randomization": {"enabled": False, "ranges": {}},
         },
@@ -94,18 +97,22 @@ def plot_trajresult(trace: Trace, radius: float, path: Path) -> None:
     lines.set_array(trace.reward[1:, 0])
     ax.add_collection(lines)
     fig.colorbar(lines, ax=ax, label="reward")
+    failed = np.any([trace.events[n][:, 0] for n in TASK_OUTCOMES if n != "reached"], axis=0)
+    for g in goal[failed]:
+        ax.add_patch(plt.Circle(g, radius, color="grey", fill=False, ls="--", lw=0.8))
     for g in goal[reached]:
         ax.add_patch(plt.Circle(g, radius, color="tab:green", alpha=0.3))
     ax.add_patch(plt.Circle(goal[-1], radius, color="tab:red", alpha=0.3, label="next goal"))
     ax.plot(*head[0], "ko", ms=4, label="start")
-    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{int(reached.sum())} goals reached")
+    title = f"{int(reached.sum())} goals reached (green), {int(failed.sum())} failed (grey)"
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=title)
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
     ax.legend(loc="best", fontsize=8)
     ax_psi.plot(t, trace.psi1[:, 0], lw=0.8, color="k", label=r"$\psi_1$")
     switches = np.flatnonzero(np.diff(trace.option[:, 0]) != 0) + 1
     for k in switches:
-        ax_psi.axvline(t[k], color="tab:blue", ls="--", lw=0.6)
+        ax_psi.axvline(t[k], color="tab:blue", ls="--", lw=0.4, alpha=0.5)
     ax_psi.set(xlabel="t (s)", ylabel=r"$\psi_1$", title="option switches dashed")
     ax_kf = ax_psi.twinx()
     ax_kf.step(t, trace.kf[:, 0], where="post", color="tab:orange", lw=1)
@@ -155,6 +162,7 @@ def main() -> None:
         "checkpoint": str(args.checkpoint),
         "level": level,
         "steps": steps,
+        "snakes": int(trace.head.shape[1]),
         "goals_reached": int(stats["reached"]),
         "tasks_ended": int(stats["tasks"]),
         "success_rate": stats["success_rate"],

@@ -245,3 +245,4 @@ def test_scenario_configs_build_their_evaluators(name):
     evaluator = instantiate(cfg.evaluator)
     assert callable(evaluator)
     assert cfg.env_overrides.factory.domain_randomization.enabled is False
+    assert cfg.env_overrides.factory.num_envs == cfg.env_overrides.num_envs

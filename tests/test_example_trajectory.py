@@ -60,7 +60,7 @@ def test_trajectory_script_on_a_tiny_checkpoint(tmp_path):
     for name in ("trajresult.png", "simrealresult.png"):
         assert (out / name).stat().st_size > 10_000
     m = json.loads((out / "metrics.json").read_text())
-    assert m["steps"] == 120 and m["level"] == 0
+    assert m["steps"] == 120 and m["level"] == 0 and m["snakes"] == 1
     assert 0 <= m["goals_reached"] <= m["tasks_ended"]
     assert 0 <= m["mean_speed_mps"] < 0.5
     features = (0.5, 0.75, 1.0)  # snake_goal's option K_f table
