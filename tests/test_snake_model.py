@@ -54,6 +54,7 @@ def test_default_masses_are_inside_table_ii_and_outside_is_reported():
         ({"control_timestep": 0.051}, "whole multiple of timestep"),
         ({"pressure_lag": -0.1}, "pressure_lag must be a positive"),
         ({"kf_min": 1.2, "kf_max": 1.0}, "kf_min"),
+        ({"max_link_bend": 0.0}, "max_link_bend must be a positive"),
     ],
 )
 def test_config_rejects_bad_values(kwargs, match):
@@ -130,6 +131,28 @@ def test_chamber_pressure_spreads_torque_evenly_and_bends_link_by_tau_over_stiff
     mujoco.mj_step(model, data, 2500)
     delta = data.qpos[layout.bend_qpos[1]].sum()
     assert delta == pytest.approx(-4.0 * 0.01 / 0.04, rel=0.02)
+
+
+def test_segment_hinge_limits_saturate_the_link_bend_near_max_link_bend():
+    cfg = SnakeConfig(max_link_bend=0.8, segments_per_link=4)
+    model = build_model(cfg)
+    layout = SnakeLayout.from_model(model, cfg)
+    hinge = model.joint("bend3_2").id
+    assert model.jnt_limited[hinge]
+    np.testing.assert_allclose(model.jnt_range[hinge], [-0.2, 0.2], rtol=1e-12)  # radians
+    # A held pressure whose free bend tau / K = 8 * 0.05 / 0.05 = 8 rad would far exceed the
+    # limit; the limit holds the link near 0.8 rad (the soft limit yields ~0.25 rad at 0.4 N m).
+    model.opt.gravity[:] = 0.0
+    data = mujoco.MjData(model)
+    data.ctrl[layout.chamber_ctrl[4]] = cfg.max_pressure  # extensor of link 3
+    mujoco.mj_step(model, data, 2500)
+    delta = data.qpos[layout.bend_qpos[2]].sum()
+    assert 0.8 <= delta <= 1.1
+    # Below the limit the bend is the linear tau / K (limits are inactive).
+    data = mujoco.MjData(model)
+    data.ctrl[layout.chamber_ctrl[4]] = 0.5
+    mujoco.mj_step(model, data, 2500)
+    assert data.qpos[layout.bend_qpos[2]].sum() == pytest.approx(0.5 * 0.05 / 0.05, rel=0.02)
 
 
 def test_chamber_commands_match_hand_values_and_are_exclusive():

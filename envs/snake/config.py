@@ -35,7 +35,8 @@ class SnakeConfig:
     Link mechanics are given per link and spread over its segments: a link of bending stiffness
     ``bend_stiffness`` (N m/rad) built from k segments in series uses k * bend_stiffness per
     hinge, so a torque tau bends the whole link by delta = tau / bend_stiffness whatever k is
-    (same for ``bend_damping``, N m s/rad).
+    (same for ``bend_damping``, N m s/rad). Each segment hinge is limited to
+    +-``max_link_bend`` / k, so a link's total bend saturates near ``max_link_bend`` (rad).
 
     Actuation (paper Sec. III): chamber pressure command p = lambda * |psi| on the extensor
     (psi > 0) or flexor (psi < 0), lambda = ``max_pressure`` (psi units, Table II 5-12); the
@@ -68,18 +69,23 @@ class SnakeConfig:
     wheel_radius: float = 0.015
     wheel_mass: float = 0.004
     wheel_track: float = 0.032
-    # Calibrated together with the batched simulator (constant tonic inputs 0.8 and 1, K_f grid
-    # 0.45-1.05 in 7 steps): torque_per_psi in {0.01..0.04}, bend_stiffness in {0.03..0.08},
-    # pressure_lag in {0.1..0.35}. Chosen: 0.10 m/s at K_f = 1 (paper 0.083 m/s), speed rising
-    # monotonically with K_f (0.049 -> 0.107 m/s at tonic 1, 0.036 -> 0.055 m/s at tonic 0.8),
-    # peak link bend about 0.9 rad. A shorter lag (0.15 s) flattens the K_f dependence at tonic
-    # 0.8; more torque over-bends (> 1.5 rad) and stiffer links crawl (< 0.05 m/s). Only the
-    # product torque_per_psi * max_pressure * tonic amplitude matters to first order.
+    # Calibrated at the RL operating point: the paper's decoder u^e = sigmoid(a), u^f = 1 - u^e
+    # puts the tonic amplitude at ~0.5 (CPG psi amplitude 0.45). Batched sweeps (tonic 0.4, 0.5,
+    # 0.8, 1.0 x K_f 0.45..1.05, 12 s) of torque_per_psi {0.025, 0.04, 0.05}, pressure_lag 0.25,
+    # bend_damping {0.002, 0.01, 0.02}, max_link_bend {0.45..1.5}. Chosen: torque_per_psi 0.05 ->
+    # tonic 0.5 slithers head first at 0.049 -> 0.109 m/s over K_f 0.45 -> 1.05 (0.10 at K_f = 1,
+    # paper 0.083), rising monotonically; at 0.025 it crawled at 0.02 m/s flat in K_f, at 0.04
+    # 0.043 m/s flat. max_link_bend 1.3 rad (segment hinge limits, a soft pneumatic link cannot
+    # bend without bound) keeps tonic 0.8-1.0 head first (unlimited links bent 2.5-2.9 rad and
+    # went tail first at tonic 1.0), but above tonic ~0.6 the snake switches to a fast low-slip
+    # gait (0.3-0.45 m/s, speed no longer monotone in K_f); neither lower limits (0.45-0.8), more
+    # damping nor a chamber pressure cap removed that switch. More damping slows tonic 0.5.
     bend_stiffness: float = 0.05
     bend_damping: float = 0.002
     pressure_lag: float = 0.25
+    max_link_bend: float = 1.3  # rad, total bend of a link at its segment-hinge limits
     max_pressure: float = 8.0
-    torque_per_psi: float = 0.025
+    torque_per_psi: float = 0.05
     ground_friction: float = 0.8
     wheel_friction: float = 0.07
     # Ratchet wheels: head-first travel under the CPG's head-to-tail wave over the whole Table II
@@ -108,7 +114,8 @@ class SnakeConfig:
         positive = (
             "link_length link_radius link_mass module_length module_radius module_mass head_mass "
             "tail_mass wheel_radius wheel_mass wheel_track bend_stiffness pressure_lag "
-            "max_pressure torque_per_psi ground_friction timestep control_timestep cpg_dt "
+            "max_link_bend max_pressure torque_per_psi ground_friction timestep control_timestep "
+            "cpg_dt "
             "kf_min kf_max ratchet_damping ratchet_max_torque"
         ).split()
         for name in positive:

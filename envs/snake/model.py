@@ -19,6 +19,10 @@ from envs.snake.config import SnakeConfig
 
 GRAVITY = 9.81
 _NO_CONTACT = {"contype": 0, "conaffinity": 0}
+# Segment-hinge limit impedance: 0.95 at the limit rising to 0.999 over 0.05 rad of overshoot, so
+# the limit is soft at first and then stiff. MuJoCo's default (0.9, 0.95) lets the chamber torque
+# push the light segments far past the limit (measured: 1.9 rad total bend for a 0.6 rad limit).
+_BEND_LIMIT_SOLIMP = [0.95, 0.999, 0.05]
 
 
 def build_mjcf(config: SnakeConfig) -> mjcf.RootElement:
@@ -64,6 +68,7 @@ def build_mjcf(config: SnakeConfig) -> mjcf.RootElement:
     seg_len = c.link_length / c.segments_per_link
     stiffness = c.bend_stiffness * c.segments_per_link
     damping = c.bend_damping * c.segments_per_link
+    limit = np.degrees(c.max_link_bend / c.segments_per_link)  # a link's total bend saturates
     for i in range(1, c.n_links + 1):
         for k in range(c.segments_per_link):
             seg = parent.add("body", name=f"link{i}_seg{k}", pos=[cursor, 0, 0])
@@ -74,6 +79,10 @@ def build_mjcf(config: SnakeConfig) -> mjcf.RootElement:
                 axis=[0, 0, -1],
                 stiffness=stiffness,
                 damping=damping,
+                limited=True,
+                range=[-limit, limit],  # degrees (MJCF default angle unit)
+                solreflimit=[0.02, 1.0],
+                solimplimit=_BEND_LIMIT_SOLIMP,
             )
             seg.add(
                 "geom",
