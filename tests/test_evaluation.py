@@ -205,6 +205,9 @@ def test_moving_target_error_is_the_head_target_distance(trained, tmp_path):
     assert metrics["mean_error_m"] == pytest.approx(error.mean())
     assert metrics["final_error_m"] == pytest.approx(error[-1].mean())
     assert metrics["initial_error_m"] == pytest.approx(0.3 + 0.04 * dt, abs=0.02)
+    # both snakes start alike and their first observation already holds the path's goal p(0),
+    # so they move alike (the reset's random goal would make their first actions differ)
+    np.testing.assert_allclose(trace.head[:10, 0], trace.head[:10, 1], atol=1e-6)
     written = scenario(env, policy, tmp_path)
     assert (tmp_path / "moving_target.png").stat().st_size > 0
     assert json.loads((tmp_path / "metrics.json").read_text()) == pytest.approx(written)

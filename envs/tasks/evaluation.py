@@ -37,7 +37,6 @@ from matplotlib.figure import Figure
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from envs.snake import sensors
 from envs.tasks.curriculum import CurriculumTracker
 from envs.tasks.domain_randomization import PARAMETERS, DomainRandomizationConfig
 from envs.tasks.goal_tracking import TASK_OUTCOMES
@@ -305,12 +304,13 @@ def target_path(
 class MovingTarget:
     """Track a goal moving along a line or arc; written into every snake's goal each step.
 
-    The target starts ``start_distance`` ahead of each snake's head after the reset and moves
-    at ``speed`` in the head direction (+ ``turn_deg``). During step ``k`` the goal is
-    ``p((k + 1) dt)``, so the error at the step's end is ``|h((k + 1) dt) - p((k + 1) dt)|``.
-    The policy sees it one step late (its observation is measured during the previous step:
-    ``speed * dt``, 1.5 mm at 0.03 m/s). Reaching the target does not stop it (a resampled
-    goal is overwritten before the next step).
+    The target starts ``start_distance`` ahead of each snake's head at the reset (``p(0)``, the
+    first observation's goal) and moves at ``speed`` in the head direction (+ ``turn_deg``).
+    During step ``k`` the goal is ``p((k + 1) dt)``, so the error at the step's end is
+    ``|h((k + 1) dt) - p((k + 1) dt)|``. The policy sees it one step late (its observation is
+    measured during the previous step: ``speed * dt``, 1.5 mm at 0.03 m/s). The task's goal
+    sampler is replaced for the run, so neither reaching the target nor a reset moves it off
+    the path.
     """
 
     path: str = "arc"
@@ -332,27 +332,38 @@ class MovingTarget:
             raise ValueError(f"radius must be > 0 m, got {self.radius}")
 
     def evaluate(self, env: EnvBase, policy: Policy) -> tuple[Trace, dict[str, float]]:
-        base = goal_env(env)
-        task, sim = base.task, base.sim
-        dt = task.tracking.control_dt
+        tracking = goal_env(env).task.tracking
+        dt, clock = tracking.control_dt, [0.0]
         starts: dict[int, tuple[np.ndarray, float]] = {}
+        sample = tracking.new_goals
 
-        def move(k: int) -> None:
-            if k == 0:  # just after the reset: the path starts ahead of each head
-                heading = sensors.heading(sim.qpos)
-                ahead = np.stack([np.cos(heading), np.sin(heading)], 1) * self.start_distance
-                begin = sensors.head_position(sim.qpos) + ahead
-                turn = math.radians(self.turn_deg)
-                starts.update({b: (begin[b], heading[b] + turn) for b in range(len(begin))})
+        def pinned(index: np.ndarray, head: np.ndarray, heading: np.ndarray) -> None:
+            sample(index, head, heading)  # resets the task's counters; its goal is replaced
+            for b in np.asarray(index, dtype=np.int64).tolist():
+                if b not in starts:  # first reset: the path starts ahead of this head
+                    ahead = np.array([math.cos(heading[b]), math.sin(heading[b])])
+                    turn = math.radians(self.turn_deg)
+                    starts[b] = (head[b] + self.start_distance * ahead, heading[b] + turn)
+            place(clock[0])
+
+        def place(t: float) -> None:
             for b, (start, direction) in starts.items():
-                task.tracking.goal[b] = target_path(
-                    self.path, start, direction, self.speed, (k + 1) * dt, self.radius
+                tracking.goal[b] = target_path(
+                    self.path, start, direction, self.speed, t, self.radius
                 )
 
+        def move(k: int) -> None:
+            clock[0] = (k + 1) * dt
+            place(clock[0])
+
         env.set_seed(self.seed)
-        level = task.tracking.tracker.level if self.level is None else self.level
-        with fixed_level(task, level):
-            trace = rollout_trace(env, policy, self.steps, before_step=move)
+        level = tracking.tracker.level if self.level is None else self.level
+        tracking.new_goals = pinned  # every reset and resampling lands on the path
+        try:
+            with fixed_level(goal_env(env).task, level):
+                trace = rollout_trace(env, policy, self.steps, before_step=move)
+        finally:
+            del tracking.new_goals
         error = np.linalg.norm(trace.head - trace.goal, axis=-1)
         metrics = {
             "mean_error_m": float(error.mean()),
