@@ -251,6 +251,11 @@ def _save(fig: Figure, path: Path) -> None:
 class FixedGoals:
     """Success rate, mean time to goal and speed per curriculum level on seeded goals.
 
+    Each level runs ``steps`` control steps from a reset with the level held fixed. The goal
+    generator is reseeded per level; goals are drawn in the level's fan relative to the snake's
+    pose (paper Sec. V-A), so the goal set is reproducible for a given policy and physics.
+    Success rate = reached / ended tasks (a task still open at the end is not counted).
+
     Args:
         steps: control steps per level.
         levels: levels to evaluate (default: all).
