@@ -8,8 +8,7 @@ from torch import nn
 from torchrl.envs import TransformedEnv
 
 from envs.four_rooms import FourRoomsEnv
-from optionrl import build_option_agent
-from optionrl.apps.builders import option_transforms
+from optionrl import build_option_agent, make_option_transforms
 from optionrl.modules import PART_NAMES
 from optionrl.objectives import PPOCLoss
 from optionrl.stages import AGENT_PARTS, PlateauSpec, PlateauTracker, Stage, StageSchedule
@@ -171,7 +170,7 @@ def test_part_names_match_the_agent():
 
 
 def test_real_agent_frozen_parts_get_no_gradient_from_ppoc_loss():
-    env = TransformedEnv(FourRoomsEnv(batch_size=4, max_steps=5), option_transforms(3))
+    env = TransformedEnv(FourRoomsEnv(batch_size=4, max_steps=5), make_option_transforms(3))
     agent = build_option_agent(104, env.full_action_spec_unbatched["action"], 3, hidden=(8,))
     loss = PPOCLoss(agent)
     schedule = StageSchedule(

@@ -19,7 +19,6 @@ from torchrl.envs import (
     RewardSum,
     SerialEnv,
     StepCounter,
-    TensorDictPrimer,
     TransformedEnv,
 )
 
@@ -58,19 +57,10 @@ def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBa
     transforms = [instantiate(t) for t in env_cfg.get("transforms") or []]
     transforms += [StepCounter(), RewardSum()]
     if n_options is not None:
-        transforms.append(option_transforms(n_options))
+        transforms.append(make_option_transforms(n_options))
     env = TransformedEnv(base, Compose(*transforms))
     env.set_seed(seed)
     return env
-
-
-def option_transforms(n_options: int) -> Compose:
-    """``make_option_transforms`` with the ``prev_option`` primer expanded to the env batch."""
-    composed = make_option_transforms(n_options)
-    for transform in composed:
-        if isinstance(transform, TensorDictPrimer) and transform.expand_specs is None:
-            transform.expand_specs = True  # batched envs: primer spec gets the batch shape
-    return composed
 
 
 def n_options_of(cfg: DictConfig) -> int | None:
