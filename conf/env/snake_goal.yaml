@@ -21,6 +21,7 @@ factory:
   seed: null # the app seeds the env (env.set_seed)
   action_bound: 3.0 # CPG action a in [-3, 3]: tonic inputs sigmoid(a) in [0.05, 0.95]
   fixed_kf: null # a number fixes K_f and removes the kf action (flat PPO)
+  physics_threads: 1 # threads stepping the snakes in parallel (same results)
 batching: native
 num_envs: 4
 observation_keys: [observation] # [goal_state (4), curvature (n), prev_action (n)]

@@ -309,6 +309,7 @@ def make_snake_goal_env(
     action_bound: float = 3.0,
     fixed_kf: float | None = None,
     randomize_cpg: bool = False,
+    physics_threads: int = 1,
     device: torch.device | str = "cpu",
 ) -> TransformedEnv:
     """Batched TorchRL goal-tracking env of ``num_envs`` snakes.
@@ -317,7 +318,8 @@ def make_snake_goal_env(
     tonic inputs sigmoid(3) = 0.95 at most) + optional :class:`ConstantAction` (``fixed_kf``: the
     ``kf`` action disappears and K_f is held at that value, e.g. flat PPO with K_f = 1.0) +
     ``CatTensors`` of :data:`POLICY_KEYS` into ``"observation"`` (keys kept) +
-    ``StepCounter(max_steps)`` (the physical episode's time limit).
+    ``StepCounter(max_steps)`` (the physical episode's time limit). ``physics_threads`` threads
+    step the snakes' physics in parallel (``SnakeSim``; results do not depend on it).
     """
     if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
         raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
@@ -341,7 +343,9 @@ def make_snake_goal_env(
         ),
         seed=seed,
     )
-    base = SnakeGoalEnv(goal_task, randomize_cpg=randomize_cpg, device=device)
+    base = SnakeGoalEnv(
+        goal_task, randomize_cpg=randomize_cpg, n_threads=physics_threads, device=device
+    )
     transforms = [BoundedAction(-action_bound, action_bound)]
     if fixed_kf is not None:
         transforms.append(ConstantAction("kf", fixed_kf))
