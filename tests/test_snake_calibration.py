@@ -17,7 +17,8 @@ import pytest
 from scipy.stats import spearmanr
 
 from envs.snake import SnakeConfig, SnakeSim, build_model
-from envs.snake.openloop import heading_change, mean_velocity, rollout_tonic
+from envs.snake.openloop import forward_and_sideways, heading_change, mean_velocity, rollout_tonic
+from envs.snake.speed_table import speed_table
 
 CFG = SnakeConfig()
 DT = CFG.control_timestep
@@ -29,14 +30,7 @@ FAST_GAIT = "above tonic ~0.7 a fast low-slip gait takes over (see module docstr
 
 
 def _forward_and_sideways(out: dict[str, np.ndarray], skip: int) -> tuple[np.ndarray, np.ndarray]:
-    """Mean head velocity from step ``skip`` on, along and across the mean heading, (B,) each.
-
-    The mean heading (not the instantaneous one) because at low ground friction the head swings
-    by up to +-2 rad within a CPG period."""
-    v = mean_velocity(out["head_position"], DT, skip=skip)
-    heading = out["heading"][skip:].mean(axis=0)
-    forward = v[:, 0] * np.cos(heading) + v[:, 1] * np.sin(heading)
-    return forward, v[:, 1] * np.cos(heading) - v[:, 0] * np.sin(heading)
+    return forward_and_sideways(out["head_position"], out["heading"], DT, skip)
 
 
 def test_slithers_head_first_with_constant_tonic_inputs():
@@ -85,18 +79,9 @@ def test_straight_line_speed_at_kf_1_with_tonic_1_matches_paper_range():
     assert 0.05 <= _straight_line_speed(1.0) <= 0.15
 
 
-def _speed_grid(kfs: np.ndarray, amplitudes: tuple[float, ...], seconds: float) -> np.ndarray:
-    """Mean head speed (len(amplitudes), len(kfs)) with all tonic inputs equal (Fig. ampfreqvel)."""
-    sim = SnakeSim(CFG, batch_size=len(kfs) * len(amplitudes))
-    tonic = np.repeat(np.asarray(amplitudes), len(kfs))[:, None] * np.ones(8)
-    out = rollout_tonic(sim, tonic, np.tile(kfs, len(amplitudes)), round(seconds * STEPS_PER_S))
-    velocity = mean_velocity(out["head_position"], DT, skip=4 * STEPS_PER_S)
-    return np.linalg.norm(velocity, axis=1).reshape(len(amplitudes), len(kfs))
-
-
 def test_speed_rises_with_kf_at_the_operating_point():
     kfs = np.linspace(0.45, 1.05, 7)
-    (speed,) = _speed_grid(kfs, (OPERATING_POINT,), seconds=10.0)
+    (speed,) = speed_table(CFG, [OPERATING_POINT], kfs, seconds=10.0)
     assert spearmanr(kfs, speed).statistic > 0.8, speed
     assert speed[-1] > 1.5 * speed[0]
 
@@ -104,7 +89,7 @@ def test_speed_rises_with_kf_at_the_operating_point():
 @pytest.mark.slow
 def test_speed_rises_with_kf_on_a_fine_grid_of_amplitudes():
     kfs = np.linspace(0.45, 1.05, 13)
-    for row in _speed_grid(kfs, (0.4, 0.5, 0.6, 0.7), seconds=14.0):
+    for row in speed_table(CFG, [0.4, 0.5, 0.6, 0.7], kfs, seconds=14.0):
         assert spearmanr(kfs, row).statistic > 0.8, row
 
 
@@ -112,7 +97,7 @@ def test_speed_rises_with_kf_on_a_fine_grid_of_amplitudes():
 @pytest.mark.xfail(strict=True, reason=FAST_GAIT)
 def test_speed_rises_with_kf_with_tonic_1():
     kfs = np.linspace(0.45, 1.05, 7)
-    (speed,) = _speed_grid(kfs, (1.0,), seconds=10.0)
+    (speed,) = speed_table(CFG, [1.0], kfs, seconds=10.0)
     assert spearmanr(kfs, speed).statistic > 0.8, speed
 
 

@@ -8,6 +8,8 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from envs.snake import SnakeConfig, SnakeEnv, load
+from envs.snake.openloop import forward_and_sideways
+from envs.snake.speed_table import speed_table
 
 
 def _step(env: SnakeEnv, td, action, kf):
@@ -166,3 +168,24 @@ def test_other_link_counts_step_and_move(n_links):
     assert td["curvature"].shape == (1, n_links)
     assert not td["diverged"].any()
     assert np.abs(td["curvature"].numpy()).max() > 0.5  # the links bend
+
+
+def test_forward_and_sideways_resolve_mean_velocity_along_mean_heading():
+    # Two snakes, 3 samples at dt = 0.5: snake 0 moves (+1, 0) m per step heading 0;
+    # snake 1 moves (0, -1) per step while its heading swings -pi/2 +- 0.3 (mean -pi/2).
+    position = np.array([[[0, 0], [0, 0]], [[1, 0], [0, -1]], [[2, 0], [0, -2]]], float)
+    heading = np.array([[0.0, -np.pi / 2 - 0.3], [0.0, -np.pi / 2 + 0.3], [0.0, -np.pi / 2]])
+    forward, sideways = forward_and_sideways(position, heading, dt=0.5)
+    np.testing.assert_allclose(forward, [2.0, 2.0], atol=1e-12)
+    np.testing.assert_allclose(sideways, [0.0, 0.0], atol=1e-12)
+    # Skipping the first step: mean heading of snake 1 is -pi/2 + 0.15, velocity still (0, -2).
+    forward, sideways = forward_and_sideways(position, heading, dt=0.5, skip=1)
+    np.testing.assert_allclose(forward, [2.0, 2.0 * np.cos(0.15)], atol=1e-12)
+    np.testing.assert_allclose(sideways, [0.0, -2.0 * np.sin(0.15)], atol=1e-12)
+
+
+def test_speed_table_shape_sign_and_bad_window():
+    table = speed_table(SnakeConfig(), [0.5], [0.6, 1.0], seconds=3.0, skip_seconds=1.0)
+    assert table.shape == (1, 2) and np.all(table > 0)  # head first
+    with pytest.raises(ValueError, match="skip_seconds < seconds"):
+        speed_table(SnakeConfig(), [0.5], [1.0], seconds=1.0, skip_seconds=2.0)

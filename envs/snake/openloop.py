@@ -47,6 +47,18 @@ def mean_velocity(head_position: np.ndarray, dt: float, skip: int = 0) -> np.nda
     return (head_position[-1] - head_position[skip]) / span
 
 
+def forward_and_sideways(
+    head_position: np.ndarray, heading: np.ndarray, dt: float, skip: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean head velocity from step ``skip`` on (:func:`mean_velocity`) resolved along and across
+    the mean unwrapped heading of the same steps, (B,) each; forward > 0 is head-first travel.
+    The mean heading, not the instantaneous one: at low ground friction the head swings by up to
+    +-2 rad within a CPG period."""
+    v = mean_velocity(head_position, dt, skip)
+    h = heading[skip:].mean(axis=0)
+    return v[:, 0] * np.cos(h) + v[:, 1] * np.sin(h), v[:, 1] * np.cos(h) - v[:, 0] * np.sin(h)
+
+
 def heading_change(heading: np.ndarray, window: int, skip: int = 0) -> np.ndarray:
     """Signed turn (rad, > 0 counter-clockwise) of an unwrapped (T, B) heading series: the mean
     over the last ``window`` steps minus the mean over ``window`` steps from ``skip`` (averaging
