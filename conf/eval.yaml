@@ -1,4 +1,9 @@
-# Config of `optionrl-eval checkpoint=PATH`: the env/algo config is read from the checkpoint.
+# Config of `optionrl-eval checkpoint=PATH [scenario=NAME]`: the env/algo config is read from the
+# checkpoint; a scenario (conf/scenario/: fixed_goals, moving_target, heldout_physics) adds env
+# overrides and its own evaluator.
+defaults:
+  - _self_
+  - scenario: null
 checkpoint: ???
 seed: 12345
 torch_threads: 1

@@ -1,7 +1,13 @@
-"""``optionrl-eval checkpoint=PATH``: deterministic evaluation of a checkpoint -> metrics.json.
+"""``optionrl-eval checkpoint=PATH [scenario=NAME]``: deterministic evaluation -> metrics.json.
 
 The env and algorithm configs come from the checkpoint; ``env_overrides`` (a mapping merged into
 the checkpoint's env config, e.g. ``+env_overrides.num_envs=1``) changes the evaluation env.
+
+Without a scenario the policy is rolled out on the checkpoint's env (mean episode return). A
+scenario (``conf/scenario/<name>.yaml``) brings its own ``env_overrides`` and an ``evaluator``
+(``_target_``) called as ``evaluator(env, policy, out_dir) -> metrics``; it writes its figures
+next to ``metrics.json``. The env's task state (e.g. the curriculum level) is restored from the
+checkpoint unless ``env_overrides`` replaced the env config by hand.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from pathlib import Path
 
 import hydra
 import torch
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
@@ -26,9 +33,11 @@ def run_eval(cfg: DictConfig) -> dict[str, float]:
     path = Path(cfg.checkpoint)
     state = load_checkpoint(path, ("model", "config", "compat", "schedule", "env_task_state"))
     train_cfg = OmegaConf.create(state["config"])
+    scenario = cfg.get("scenario") or {}
     overrides = cfg.get("env_overrides")
-    if overrides:
-        train_cfg.env = OmegaConf.merge(train_cfg.env, overrides)
+    for patch in (scenario.get("env_overrides"), overrides):
+        if patch:
+            train_cfg.env = OmegaConf.merge(train_cfg.env, patch)
     torch.set_num_threads(int(cfg.torch_threads))
     seed_everything(int(cfg.seed))
     env = build_env(train_cfg.env, n_options=n_options_of(train_cfg), seed=int(cfg.seed))
@@ -51,11 +60,22 @@ def run_eval(cfg: DictConfig) -> dict[str, float]:
     if not overrides:
         restore_task_state(env, state["env_task_state"])
     env.set_seed(int(cfg.seed))
-    metrics = evaluate(
-        env, algorithm.policy, max_steps=int(cfg.max_steps), min_episodes=int(cfg.episodes)
-    )
+    if cfg.output:
+        output = Path(cfg.output)
+    elif scenario:  # e.g. checkpoints/eval_MovingTarget/metrics.json
+        evaluator_name = str(scenario["evaluator"]["_target_"]).rsplit(".", 1)[-1]
+        output = path.parent / f"eval_{evaluator_name}" / "metrics.json"
+    else:
+        output = path.parent / "metrics.json"
+    output.parent.mkdir(parents=True, exist_ok=True)
+    if scenario:
+        evaluator = instantiate(scenario["evaluator"])
+        metrics = dict(evaluator(env, algorithm.policy, output.parent))
+    else:
+        metrics = evaluate(
+            env, algorithm.policy, max_steps=int(cfg.max_steps), min_episodes=int(cfg.episodes)
+        )
     metrics |= {"frames": float(state["counters"]["frames"]), "stage": schedule.current.name}
-    output = Path(cfg.output) if cfg.output else path.parent / "metrics.json"
     output.write_text(json.dumps(metrics, indent=2))
     env.close()
     return metrics
