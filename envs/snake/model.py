@@ -1,7 +1,8 @@
 """Programmatic MJCF model of the soft snake (dm_control ``suite/swimmer.py`` style).
 
 The snake lies along the head's -x axis; head-first travel is along the head's +x axis.
-Kinematic chain: head (free joint) -> link 1 segments (yaw hinges) -> module 1 -> ... -> link n
+Kinematic chain: head (free joint) -> link 1 segments (yaw hinges, each limited to
++-max_link_bend / segments_per_link) -> module 1 -> ... -> link n
 segments -> tail. Fixed tendon ``bend{i}`` sums link i's segment angles (its total bend delta_i)
 and carries the link's two chamber actuators ``extensor{i}`` (gear +1) and ``flexor{i}``
 (gear -1). Only wheel-floor contacts exist (body geoms do not collide).
