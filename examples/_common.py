@@ -60,7 +60,7 @@ def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
     path.write_text(json.dumps(clean(metrics), indent=2) + "\n")
 
 
-def source_revision(paths: tuple[str, ...] = ("envs",)) -> dict[str, Any]:
+def source_revision(paths: tuple[str, ...] = ("envs/snake", "envs/cpg")) -> dict[str, Any]:
     """Git HEAD commit of the repository, whether ``paths`` have uncommitted changes (the
     figures depend on the working tree the script imported) and where ``envs`` was imported
     from (a snapshot outside the repository makes the working-tree status moot); None values

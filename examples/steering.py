@@ -175,7 +175,13 @@ def plot_turn(
             xy = res["head"][:, RUNS.index(name)]
             ax.plot(xy[:, 0], xy[:, 1], color=COLORS[name], lw=1.0, label=LABELS[name])
         ax.plot(0.0, 0.0, "k*", ms=9, label="start (heading +x)")
-        ax.set_aspect("equal", adjustable="datalim")
+        # Frame the turning runs; the straight reference leaves the frame.
+        turning = res["head"][:, [RUNS.index(name) for name in group[:2]]].reshape(-1, 2)
+        lo, hi = turning.min(axis=0), turning.max(axis=0)
+        centre, half = 0.5 * (lo + hi), 0.6 * (hi - lo).max() + 0.05
+        ax.set_xlim(centre[0] - 1.6 * half, centre[0] + 1.6 * half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("head x (m)")
         ax.set_ylabel("head y (m)")
         ax.set_title(f"{title}: head trajectory")
@@ -234,7 +240,7 @@ def main(argv: list[str] | None = None) -> dict:
         bias[name] = psi_mean[b].tolist()
     out: Path = args.out
     caption = (
-        f"K_f = 1, CPG period P = {period:.3f} s; turn rate (COM chords over whole periods, "
+        f"$K_f$ = 1, CPG period P = {period:.3f} s\nturn rate (COM chords over whole periods, "
         f"+ = counter-clockwise): biased amplitude {rates['biased_amplitude']:+.3f} rad/s, "
         f"biased duty cycle {rates['duty_cycle']:+.3f} rad/s"
     )
