@@ -189,3 +189,17 @@ def test_speed_table_shape_sign_and_bad_window():
     assert table.shape == (1, 2) and np.all(table > 0)  # head first
     with pytest.raises(ValueError, match="skip_seconds < seconds"):
         speed_table(SnakeConfig(), [0.5], [1.0], seconds=1.0, skip_seconds=2.0)
+
+
+def test_cpg_drive_records_the_tonic_inputs_it_applied():
+    from envs.cpg import decode_action
+    from envs.snake import CpgDrive, SnakeConfig
+
+    drive = CpgDrive(SnakeConfig(), batch_size=2)
+    np.testing.assert_allclose(drive.tonic, 0.5)  # neutral u^e = u^f = 0.5 before any step
+    action = np.array([[1.0, -2.0, 0.0, 3.0], [0.5, 0.5, 0.5, 0.5]])
+    drive.advance(action, np.ones(2))
+    np.testing.assert_allclose(drive.tonic, decode_action(action))
+    drive.reset(np.array([1]))
+    np.testing.assert_allclose(drive.tonic[1], 0.5)
+    np.testing.assert_allclose(drive.tonic[0], decode_action(action)[0])

@@ -46,12 +46,15 @@ class CpgDrive:
             )
         self.network = MatsuokaNetwork(self.params, batch_size=batch_size, dt=config.cpg_dt)
         self.psi = np.zeros((batch_size, config.n_links))
+        # tonic inputs (B, 2n) of the last control step; neutral u^e = u^f = 0.5 after a reset
+        self.tonic = np.full((batch_size, 2 * config.n_links), 0.5)
 
     def reset(self, index: np.ndarray | None = None, rng: np.random.Generator | None = None):
         """Reset the CPG state of rows ``index`` (all if None); their psi becomes the new output."""
         self.network.reset(index=index, rng=rng)
         rows = slice(None) if index is None else index
         self.psi[rows] = self.network.output()[rows]
+        self.tonic[rows] = 0.5
 
     def advance(self, action: np.ndarray, kf: np.ndarray) -> np.ndarray:
         """Decode ``action`` (eq. (decoder)), integrate eq. (1) for one control step; return psi."""
@@ -70,4 +73,5 @@ class CpgDrive:
     def advance_tonic(self, tonic: np.ndarray, kf: np.ndarray) -> np.ndarray:
         """Integrate eq. (1) for one control step with raw tonic inputs (B, 2n); return psi."""
         self.psi = self.network.advance(tonic, kf, self.config.control_timestep)
+        self.tonic[:] = tonic
         return self.psi

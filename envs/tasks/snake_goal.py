@@ -54,7 +54,6 @@ from omegaconf import OmegaConf
 from torchrl.envs import CatTensors, Compose, StepCounter, TransformedEnv
 
 from envs.snake import sensors
-from envs.snake.actuation import CpgDrive
 from envs.snake.config import SnakeConfig
 from envs.snake.simulator import SnakeSim
 from envs.snake.torchrl_env import SnakeEnv
@@ -71,23 +70,6 @@ from envs.tasks.goal_tracking import TASK_OUTCOMES, GoalTracking, GoalTrackingCo
 POLICY_KEYS = ("goal_state", "curvature", "prev_action")
 EVENT_KEYS = tuple(f"goal_{name}" for name in TASK_OUTCOMES)
 NEUTRAL_TONIC = 0.5  # u^e = sigmoid(0)
-
-
-def record_tonic(drive: CpgDrive) -> None:
-    """Make ``drive`` keep the tonic inputs (B, 2n) it last applied in ``drive.last_tonic``.
-
-    ``CpgDrive`` does not store its input; this wraps its ``advance_tonic`` on the instance (both
-    ``advance`` and raw-tonic steps go through it). Idempotent.
-    """
-    if "advance_tonic" in vars(drive):
-        return
-    original = drive.advance_tonic
-
-    def advance_tonic(tonic: np.ndarray, kf: np.ndarray) -> np.ndarray:
-        drive.last_tonic = np.array(tonic, dtype=np.float64)
-        return original(tonic, kf)
-
-    drive.advance_tonic = advance_tonic
 
 
 def com_position(sim: SnakeSim) -> np.ndarray:
@@ -164,7 +146,6 @@ class SnakeGoalTask:
                 f"{sim.batch_size}; pass batch_size={sim.batch_size}"
             )
         rows = np.asarray(rows, dtype=np.int64)
-        record_tonic(sim.drive)
         self.diverged_count += int(sim.diverged[rows].sum())
         if self.randomizer is None:
             self.randomizer = DomainRandomizer(self.snake_config, self.dr_config, sim.models[0])
@@ -205,9 +186,7 @@ class SnakeGoalTask:
         state = np.stack([out[k] for k in ("rho_g", "rho_g_dot", "theta_g", "theta_g_dot")], 1)
         obs["goal_state"][rows] = state[rows]
         obs["com_velocity"][rows] = velocity[rows]
-        tonic = getattr(sim.drive, "last_tonic", None)
-        if tonic is not None:
-            obs["prev_action"][rows] = tonic[rows, 0::2]
+        obs["prev_action"][rows] = sim.drive.tonic[rows, 0::2]
         for name, key in zip(TASK_OUTCOMES, EVENT_KEYS, strict=True):
             obs[key][:, 0] = out[name]
         self._fill_common(head)
