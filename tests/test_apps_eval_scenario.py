@@ -3,25 +3,13 @@
 import json
 
 from hydra import compose, initialize_config_module
+from test_evaluation import make_tiny_checkpoint
 
 from optionrl.apps.eval import run_eval
-from optionrl.apps.train import compose_config, run
-
-TINY = [
-    "experiment=snake_quick",
-    "env.num_envs=2",
-    "env.factory.max_steps=64",
-    "algo.hidden=[16,16]",
-    "algo.epochs=1",
-    "algo.minibatch_size=64",
-    "collector.frames_per_batch=128",
-    "total_frames=128",
-]
 
 
 def test_moving_target_scenario_from_the_command_line_config(tmp_path):
-    run(compose_config([*TINY, f"run_dir={tmp_path}"]))
-    ckpt = tmp_path / "checkpoints" / "last.pt"
+    ckpt = make_tiny_checkpoint(tmp_path)
     with initialize_config_module(config_module="conf", version_base="1.3"):
         cfg = compose(
             "eval",
