@@ -12,6 +12,11 @@ defaults:
   - override /logger: csv
 total_frames: 5_000_000
 algo:
+  loss:
+    # Deliberation cost xi of the termination loss beta (Q - V + xi) is a margin on Q - V, whose
+    # scale here is ~ reward / (1 - gamma) ~ 50: with the default 0.01 the options switched on 96%
+    # of the steps (snake_quick, 40,960 frames); 0.5 gives options lasting ~18 steps (5% switches).
+    termination_margin: 0.5
   n_options: 6
   hidden: [128, 128]
   critic_lr: 5.0e-4

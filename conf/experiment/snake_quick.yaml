@@ -9,6 +9,11 @@ defaults:
 total_frames: 40_960
 progress_bar: false
 algo:
+  loss:
+    # Deliberation cost xi of the termination loss beta (Q - V + xi) is a margin on Q - V, whose
+    # scale here is ~ reward / (1 - gamma) ~ 50: with the default 0.01 the options switched on 96%
+    # of the steps (snake_quick, 40,960 frames); 0.5 gives options lasting ~18 steps (5% switches).
+    termination_margin: 0.5
   n_options: 3
   hidden: [64, 64]
   epochs: 4
