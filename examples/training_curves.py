@@ -98,7 +98,7 @@ def plot(runs: dict[str, dict[str, np.ndarray]], out: Path) -> None:
     ax_reward.set_title("(b) average learning score")
     for ax in (ax_level, ax_reward):
         ax.grid(alpha=0.3)
-        ax.legend(loc="lower right")
+        ax.legend(loc="best", fontsize=8)
     save_figure(fig, out / "training_curves.png")
 
 
