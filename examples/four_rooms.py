@@ -21,6 +21,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from _common import save_figure, write_metrics
 
 from optionrl.apps.train import compose_config, run
 from optionrl.train.loggers import read_csv_scalar
@@ -99,9 +100,8 @@ def main(argv: list[str] | None = None) -> dict:
     ax.set_yscale("log")
     ax.set_title("Four Rooms: option-critic vs flat PPO")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(args.out / "four_rooms.png", dpi=120)
-    (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    save_figure(fig, args.out / "four_rooms.png")
+    write_metrics(args.out / "metrics.json", metrics)
     print(json.dumps(metrics, indent=2))
     return metrics
 

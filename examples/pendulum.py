@@ -22,6 +22,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from _common import save_figure, write_metrics
 
 from optionrl.apps.train import compose_config, run
 from optionrl.train.loggers import read_csv_scalar
@@ -79,9 +80,8 @@ def main(argv: list[str] | None = None) -> dict:
     ax.set_ylabel("deterministic eval return")
     ax.set_title("Pendulum-v1: PPOC vs flat PPO (same network and budget)")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(args.out / "pendulum.png", dpi=120)
-    (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    save_figure(fig, args.out / "pendulum.png")
+    write_metrics(args.out / "metrics.json", metrics)
     print(json.dumps(metrics, indent=2))
     return metrics
 

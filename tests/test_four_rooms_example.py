@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,8 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "four_rooms.py"
 
 
 def load_example():
+    if str(EXAMPLE.parent) not in sys.path:  # the examples import their shared _common
+        sys.path.insert(0, str(EXAMPLE.parent))
     spec = importlib.util.spec_from_file_location("four_rooms_example", EXAMPLE)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

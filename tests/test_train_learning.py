@@ -6,6 +6,7 @@ the report; the quick test only checks that the example runs end to end.
 
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -17,6 +18,8 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "pendulum.py"
 
 
 def test_pendulum_example_quick(tmp_path):
+    if str(EXAMPLE.parent) not in sys.path:  # the examples import their shared _common
+        sys.path.insert(0, str(EXAMPLE.parent))
     spec = importlib.util.spec_from_file_location("pendulum_example", EXAMPLE)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -32,19 +32,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from envs.snake.config import SnakeConfig
+from envs.snake.config import TABLE_II, SnakeConfig
 from envs.snake.model import GRAVITY
 
-#: Table II of the paper: parameter -> (low, high).
-PAPER_RANGES: dict[str, tuple[float, float]] = {
-    "ground_friction": (0.1, 1.5),
-    "wheel_friction": (0.05, 0.10),
-    "module_mass": (0.035, 0.075),
-    "tail_mass": (0.065, 0.085),
-    "head_mass": (0.075, 0.125),
-    "max_pressure": (5.0, 12.0),
-    "gravity_angle": (-0.001, 0.001),
-}
+#: Table II of the paper: parameter -> (low, high); the physical ranges are the snake config's.
+PAPER_RANGES: dict[str, tuple[float, float]] = {**TABLE_II, "gravity_angle": (-0.001, 0.001)}
 PARAMETERS = tuple(PAPER_RANGES)
 
 
