@@ -176,20 +176,28 @@ class Trainer:
         size = s.minibatch_size or flat.numel()
         params = [p for g in self.optimizer.param_groups for p in g["params"]]
         sums: dict[str, float] = {}
-        steps = 0
+        steps = skipped = 0
         for _ in range(s.epochs):
             for index in torch.randperm(flat.numel()).split(size):
                 loss_td = self.algorithm.loss(flat[index])
                 self.optimizer.zero_grad(set_to_none=True)
                 loss_total(loss_td).backward()
-                if s.max_grad_norm is not None:
-                    torch.nn.utils.clip_grad_norm_(params, s.max_grad_norm)
+                max_norm = s.max_grad_norm if s.max_grad_norm is not None else float("inf")
+                grad_norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
+                if not torch.isfinite(grad_norm):
+                    # a NaN/Inf loss or gradient (e.g. from a diverged simulation) must never
+                    # reach the weights or Adam's moments: drop this minibatch's update
+                    skipped += 1
+                    continue
                 self.optimizer.step()
                 for key, value in loss_td.items():
                     if value.numel() == 1:
                         sums[key] = sums.get(key, 0.0) + value.detach().item()
                 steps += 1
-        return {f"train/{k}": v / steps for k, v in sums.items()}
+        if skipped:
+            log.warning("skipped %d minibatch updates with a non-finite loss or gradient", skipped)
+        metrics = {f"train/{k}": v / steps for k, v in sums.items()} if steps else {}
+        return metrics | {"train/skipped_updates": float(skipped)}
 
     def batch_metrics(self, batch: TensorDictBase) -> dict[str, float]:
         """Episode stats, option diagnostics and env task metrics of one batch."""
