@@ -4,6 +4,7 @@
 defaults:
   - _self_
   - scenario: null
+  - override hydra/job_logging: stdout # log to the terminal, no eval.log in the working dir
 checkpoint: ???
 seed: 12345
 torch_threads: 1
