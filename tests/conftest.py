@@ -1,5 +1,22 @@
-"""Shared pytest setup: headless MuJoCo rendering and deterministic torch threads."""
+"""Shared pytest setup: headless MuJoCo rendering and fixtures used by several test files."""
 
+import importlib
 import os
+import sys
+from pathlib import Path
+
+import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@pytest.fixture(scope="module")
+def trajectory_script():
+    """``examples/trajectory.py`` imported as a module (with its ``_common`` helpers)."""
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        yield importlib.import_module("trajectory")
+    finally:
+        sys.path.remove(str(EXAMPLES))

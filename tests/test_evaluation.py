@@ -1,10 +1,8 @@
 """envs.tasks.evaluation: task bookkeeping by hand, target paths, held level and physics, and the
 three scenarios on a tiny trained checkpoint (paper Sec. VI)."""
 
-import importlib
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -51,15 +49,6 @@ def make_tiny_checkpoint(run_dir: Path) -> Path:
     """A snake_quick PPOC checkpoint after one 128-frame iteration (about 4 s)."""
     run(compose_config([*TINY, f"run_dir={run_dir}"]))
     return run_dir / "checkpoints" / "last.pt"
-
-
-@pytest.fixture(scope="module")
-def trajectory_script():
-    sys.path.insert(0, str(EXAMPLES))
-    try:
-        yield importlib.import_module("trajectory")
-    finally:
-        sys.path.remove(str(EXAMPLES))
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,5 @@
 """examples/trajectory.py: the two-phase K_f split by hand and the script on a tiny checkpoint."""
 
-import importlib
 import json
 import subprocess
 import sys
@@ -17,16 +16,8 @@ REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
 
 
-@pytest.fixture(scope="module")
-def trajectory():
-    sys.path.insert(0, str(EXAMPLES))
-    try:
-        yield importlib.import_module("trajectory")
-    finally:
-        sys.path.remove(str(EXAMPLES))
-
-
-def test_two_phase_splits_kf_at_the_median_distance(trajectory):
+def test_two_phase_splits_kf_at_the_median_distance(trajectory_script):
+    trajectory = trajectory_script
     rho = np.array([[0.9], [0.7], [0.5], [0.3], [0.1]])  # median 0.5 counts as near
     kf = np.array([[1.0], [1.0], [0.75], [0.5], [0.5]])
     zeros = np.zeros((5, 1))
