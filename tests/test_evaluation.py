@@ -30,7 +30,6 @@ from envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
 from optionrl.apps.train import compose_config, run
 
 REPO = Path(__file__).resolve().parents[1]
-EXAMPLES = REPO / "examples"
 TINY = [
     "experiment=snake_quick",
     "env.num_envs=2",

@@ -13,7 +13,6 @@ from envs.tasks.evaluation import Trace
 from envs.tasks.goal_tracking import TASK_OUTCOMES
 
 REPO = Path(__file__).resolve().parents[1]
-EXAMPLES = REPO / "examples"
 
 
 def test_two_phase_splits_kf_at_the_median_distance(trajectory_script):
