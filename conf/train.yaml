@@ -15,6 +15,11 @@ torch_threads: 1
 total_frames: 100_000
 # Stop after this many training iterations (null = run to total_frames); a checkpoint is written.
 max_iterations: null
+# Stop after this many minutes of wall clock in this invocation (null = no limit); a checkpoint is
+# written and `resume=` continues. `wall_time_min` logs the total over resumed invocations.
+max_minutes: null
+# Stop once this logged metric reaches 1 (e.g. task_passed_final: the curriculum's top level).
+stop_when: null
 # Output directory (Hydra's run/sweep dir by default).
 run_dir: ${hydra:runtime.output_dir}
 # Path of a checkpoint to resume from (e.g. ${run_dir}/checkpoints/last.pt of a killed run).

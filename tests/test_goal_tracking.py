@@ -32,8 +32,10 @@ def _levels():
 def test_reward_matches_hand_computation():
     radii = np.array([0.5, 0.25, 0.1])
     # At level 2, 0.2 m from the goal: inside r_0 and r_1, not r_2 -> bonus 1/0.5 + 1/0.25 = 6.
-    r = goal_reward(np.array([-0.1]), np.array([np.pi / 3]), np.array([0.2]), radii, 2, 2.0, 3.0)
-    assert r == pytest.approx(2.0 * 0.1 + 3.0 * 0.5 * 6.0)
+    args = np.array([-0.1]), np.array([np.pi / 3]), np.array([0.2]), radii, 2, 2.0, 3.0
+    # Moving away at 0.1 m/s: the signed term costs 2 * 0.1, the paper's |v_g| pays it.
+    assert goal_reward(*args) == pytest.approx(-2.0 * 0.1 + 3.0 * 0.5 * 6.0)
+    assert goal_reward(*args, velocity_term="absolute") == pytest.approx(2.0 * 0.1 + 9.0)
     # Level 0 only counts r_0 even when closer than r_1.
     r0 = goal_reward(np.array([0.0]), np.array([0.0]), np.array([0.2]), radii, 0, 2.0, 3.0)
     assert r0 == pytest.approx(3.0 * 2.0)
@@ -136,3 +138,8 @@ def test_inactive_robots_are_not_advanced():
     np.testing.assert_allclose(task.goal[1], [0.0, 1.0])
     with pytest.raises(ValueError, match="active must have shape"):
         task.step(head, away, np.zeros(2), active=np.array([True]))
+
+
+def test_unknown_velocity_term_is_refused():
+    with pytest.raises(ValueError, match="velocity_term must be one of"):
+        GoalTrackingConfig(velocity_term="abs")

@@ -73,7 +73,7 @@ def test_observation_and_reward_equal_hand_formula_on_real_snake():
         theta = _wrap(np.arctan2(to_goal[:, 1], to_goal[:, 0]) - np.arctan2(v[:, 1], v[:, 0]))
         # snake 0's goal is ~0.25 m away: inside r_0 = 0.3, outside r_1 = 0.1
         bonus = np.where(rho < 0.3, 1 / 0.3, 0.0) + np.where(rho < 0.1, 1 / 0.1, 0.0)
-        np.testing.assert_allclose(rewards[-1], 2.0 * np.abs(v_g) + 3.0 * np.cos(theta) * bonus)
+        np.testing.assert_allclose(rewards[-1], 2.0 * v_g + 3.0 * np.cos(theta) * bonus)
         np.testing.assert_allclose(obs["goal_state"][:, 0], rho)
         np.testing.assert_allclose(obs["goal_state"][:, 2], theta, atol=1e-9)
         np.testing.assert_allclose(obs["com_velocity"], v, atol=1e-9)

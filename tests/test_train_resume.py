@@ -35,11 +35,25 @@ def test_tiny_run_writes_checkpoint_and_logs(tmp_path):
         "frames": 128,
         "episodes": state["counters"]["episodes"],
         "iteration": 2,
+        "wall_time": state["counters"]["wall_time"],
     }
+    assert 0 < state["counters"]["wall_time"] == pytest.approx(60 * metrics["wall_time_min"])
     for key in ("option_usage/0", "option_duration", "termination_rate", "task_goal"):
         assert key in metrics
     assert (tmp_path / "logs" / "optionrl" / "scalars" / "option_duration.csv").is_file()
     assert json.loads((tmp_path / "last_metrics.json").read_text())["stage"] == 0.0
+
+
+def test_max_minutes_and_stop_when_end_the_run_early(tmp_path):
+    # experiment=tiny runs 2 iterations; each limit below ends it after the first
+    # (option_duration, in steps, is >= 1 from the first batch on).
+    for name, override in {
+        "minutes": "max_minutes=1e-6",
+        "metric": "stop_when=option_duration",
+    }.items():
+        run(tiny_cfg(tmp_path / name, override))
+        state = load_checkpoint(tmp_path / name / "checkpoints" / "last.pt")
+        assert state["counters"]["iteration"] == 1, name
 
 
 def test_resume_is_bit_identical(tmp_path):
@@ -53,7 +67,12 @@ def test_resume_is_bit_identical(tmp_path):
 
     a = load_checkpoint(straight / "checkpoints" / "last.pt")
     b = load_checkpoint(split / "resumed" / "checkpoints" / "last.pt")
-    assert a["counters"] == b["counters"] and a["counters"]["frames"] == 256
+    clock = ("wall_time",)  # the only counter that differs: it adds up both invocations
+    counts_a, counts_b = (
+        {k: v for k, v in x["counters"].items() if k not in clock} for x in (a, b)
+    )
+    assert counts_a == counts_b and a["counters"]["frames"] == 256
+    assert b["counters"]["wall_time"] > half["counters"]["wall_time"] > 0
     assert a["schedule"] == b["schedule"] and a["schedule"]["index"] == 1  # switched at 192
     assert a["env_task_state"]["base.env"]["goal"] == b["env_task_state"]["base.env"]["goal"]
     assert a["model"].keys() == b["model"].keys()

@@ -12,6 +12,9 @@ factory:
   task: # GoalTrackingConfig: reward weights c_v, c_g and failure rules (paper Sec. V-B, VI)
     reward_velocity: 1.0
     reward_goal: 1.0
+    # signed: c_v v_g (moving away costs); absolute: c_v |v_g|, the paper's equation as printed,
+    # under which the policy learned to run fast in any direction (docs/training.md).
+    velocity_term: signed
     starve_speed: 0.002 # m/s (COM speed over a control step)
     starve_time: 0.06 # s (paper: 60 ms)
     miss_steps: 30 # control steps with v_g < 0 (paper: 30)

@@ -13,7 +13,11 @@ The reward (paper Sec. V-B) is
 
     R(v_g, theta_g) = c_v |v_g| + c_g cos(theta_g) sum_{k=0}^{i} (1 / r_k) I(l_g < r_k),
 
-with ``i`` the current curriculum level and ``l_g = rho_g``.
+with ``i`` the current curriculum level and ``l_g = rho_g``. The paper's text says the first term
+"encourages movement toward the goal", which ``|v_g|`` does not: it pays as much for running away
+(for up to ``miss_steps`` steps, after which a new goal arrives and the running pays again). By
+default the velocity term is therefore signed, ``c_v v_g`` (``velocity_term="signed"``); the
+printed equation is ``velocity_term="absolute"``. See ``docs/training.md`` for what each learned.
 
 A *task* is one goal. It ends when the head comes within ``r_i`` of the goal (success), when the
 robot starves (its speed stays below ``starve_speed`` for ``starve_time`` seconds) or misses the
@@ -34,6 +38,7 @@ import numpy as np
 from envs.tasks.curriculum import Curriculum, CurriculumTracker, sample_goals
 
 TASK_OUTCOMES = ("reached", "starved", "missed", "timed_out")
+VELOCITY_TERMS = ("signed", "absolute")
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,8 @@ class GoalTrackingConfig:
     Attributes:
         reward_velocity: ``c_v``.
         reward_goal: ``c_g``.
+        velocity_term: ``"signed"`` pays ``c_v v_g`` (default: moving away from the goal costs),
+            ``"absolute"`` pays ``c_v |v_g|`` (the paper's equation as printed).
         starve_speed: speed (m/s) below which the robot counts as not moving. The default,
             0.002 m/s, never fired in a probe of 4 DR snakes slithering with a = 0 for 15 s
             (their COM speed's 1st percentile was 0.005 m/s, the median 0.017 m/s).
@@ -55,6 +62,7 @@ class GoalTrackingConfig:
 
     reward_velocity: float = 1.0
     reward_goal: float = 1.0
+    velocity_term: str = "signed"
     starve_speed: float = 0.002
     starve_time: float = 0.06
     miss_steps: int = 30
@@ -68,6 +76,10 @@ class GoalTrackingConfig:
         for name in ("starve_time", "max_task_time"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0 s, got {getattr(self, name)}")
+        if self.velocity_term not in VELOCITY_TERMS:
+            raise ValueError(
+                f"velocity_term must be one of {VELOCITY_TERMS}, got {self.velocity_term!r}"
+            )
         if self.miss_steps < 1:
             raise ValueError(f"miss_steps must be >= 1, got {self.miss_steps}")
 
@@ -85,12 +97,15 @@ def goal_reward(
     level: int,
     reward_velocity: float,
     reward_goal: float,
+    velocity_term: str = "signed",
 ) -> np.ndarray:
-    """Paper Sec. V-B: ``c_v |v_g| + c_g cos(theta_g) sum_{k<=i} I(l_g < r_k) / r_k``."""
+    """Paper Sec. V-B: ``c_v |v_g| + c_g cos(theta_g) sum_{k<=i} I(l_g < r_k) / r_k``, with
+    ``v_g`` in place of ``|v_g|`` when ``velocity_term == "signed"`` (see the module docstring)."""
     r = np.asarray(radii[: level + 1], dtype=float)
     inside = np.asarray(distance, dtype=float)[..., None] < r
     bonus = (inside / r).sum(axis=-1)
-    return reward_velocity * np.abs(v_g) + reward_goal * np.cos(theta_g) * bonus
+    speed_term = np.abs(v_g) if velocity_term == "absolute" else np.asarray(v_g, dtype=float)
+    return reward_velocity * speed_term + reward_goal * np.cos(theta_g) * bonus
 
 
 class GoalTracking:
@@ -204,6 +219,7 @@ class GoalTracking:
             level,
             self.config.reward_velocity,
             self.config.reward_goal,
+            self.config.velocity_term,
         )
         self._task_steps += active
         slow = np.where(m["speed"] < self.config.starve_speed, self._slow_steps + 1, 0)

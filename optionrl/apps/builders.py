@@ -122,6 +122,8 @@ def train_settings(cfg: DictConfig) -> TrainSettings:
         max_grad_norm=cfg.algo.max_grad_norm,
         reset_at_each_iter=bool(cfg.collector.reset_at_each_iter),
         max_iterations=cfg.max_iterations,
+        max_minutes=cfg.get("max_minutes"),
+        stop_when=cfg.get("stop_when"),
         checkpoint_every=int(cfg.checkpoint.every),
         keep_every=cfg.checkpoint.keep_every,
         eval_every=int(cfg.eval.every),

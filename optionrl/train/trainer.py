@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +52,8 @@ class TrainSettings:
     max_grad_norm: float | None
     reset_at_each_iter: bool = False
     max_iterations: int | None = None
+    max_minutes: float | None = None
+    stop_when: str | None = None
     checkpoint_every: int = 10
     keep_every: int | None = None
     eval_every: int = 10
@@ -63,6 +66,8 @@ class TrainSettings:
         for name in ("total_frames", "frames_per_batch", "epochs", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.max_minutes is not None and self.max_minutes <= 0:
+            raise ValueError(f"max_minutes must be > 0 or null, got {self.max_minutes}")
         if self.minibatch_size is not None and self.minibatch_size < 1:
             raise ValueError(f"minibatch_size must be >= 1 or null, got {self.minibatch_size}")
 
@@ -125,18 +130,21 @@ class Trainer:
         self.config, self.compat = config or {}, compat or {}
         self.optimizer = torch.optim.Adam(algorithm.param_groups)
         self.frames = self.episodes = self.iteration = 0
+        self.wall_time = 0.0  # seconds of training over all (resumed) invocations
         self.last_metrics: dict[str, float] = {}
         self._pending: dict[str, Any] | None = None  # RNG/env state applied after collector init
         self._apply_stage()
 
     # ------------------------------------------------------------------ the loop
     def train(self) -> dict[str, float]:
-        """Run until ``total_frames`` (or ``max_iterations`` more iterations); return the last
-        metrics. Evaluates every ``eval_every`` iterations and after the last one."""
+        """Run until ``total_frames``, ``max_iterations`` more iterations, ``max_minutes`` more
+        minutes of wall clock, or until the logged metric ``stop_when`` is >= 1 (e.g.
+        ``task_passed_final``), whichever comes first; return the last metrics. Evaluates every
+        ``eval_every`` iterations and after the last one."""
         s = self.settings
         collector = self._make_collector()
         bar = tqdm(total=s.total_frames, initial=self.frames, disable=not s.progress_bar)
-        start = self.iteration
+        start, started, clock = self.iteration, time.monotonic(), time.monotonic()
         for batch in collector:
             self.iteration += 1
             self.frames += batch.numel()
@@ -145,12 +153,21 @@ class Trainer:
             self.episodes += int(metrics.get("episodes", 0))
             if self.schedule.update(self.frames, self.episodes, metrics):
                 self._apply_stage()
-            last = self.frames >= s.total_frames or (
-                s.max_iterations is not None and self.iteration - start >= s.max_iterations
+            now = time.monotonic()
+            self.wall_time, clock = self.wall_time + now - clock, now
+            last = (
+                self.frames >= s.total_frames
+                or (s.max_iterations is not None and self.iteration - start >= s.max_iterations)
+                or (s.max_minutes is not None and now - started >= 60 * s.max_minutes)
+                or (s.stop_when is not None and metrics.get(s.stop_when, 0.0) >= 1.0)
             )
             if s.eval_every and (self.iteration % s.eval_every == 0 or last):
                 metrics |= self.evaluate()
-            metrics |= {"stage": float(self.schedule.index), "episodes_total": self.episodes}
+            metrics |= {
+                "stage": float(self.schedule.index),
+                "episodes_total": self.episodes,
+                "wall_time_min": self.wall_time / 60,
+            }
             log_scalars(self.logger, metrics, step=self.frames)
             self.last_metrics = metrics
             bar.update(batch.numel())
@@ -255,6 +272,7 @@ class Trainer:
                 "frames": self.frames,
                 "episodes": self.episodes,
                 "iteration": self.iteration,
+                "wall_time": self.wall_time,
             },
             "rng": rng_state(),
             "env_task_state": collect_task_state(self.env),
@@ -304,6 +322,7 @@ class Trainer:
         counters = state["counters"]
         self.frames, self.episodes = counters["frames"], counters["episodes"]
         self.iteration = counters["iteration"]
+        self.wall_time = float(counters.get("wall_time", 0.0))
         self._pending = {"rng": state["rng"], "env_task_state": state["env_task_state"]}
         self._apply_stage()
         log.info("resumed %s at %d frames, stage %s", path, self.frames, self.schedule.current.name)
