@@ -1,6 +1,11 @@
-"""Kill a snake training run mid-way (SIGKILL, as a crash or a pre-empted job would) and resume
-it: curriculum level, stage, optimiser, counters and RNG continue, so the resumed run ends
-bit-identical to one that never stopped (issue 4, reliability)."""
+"""Reliability of snake training runs (issue 4):
+
+- kill a run mid-way (SIGKILL, as a crash or a pre-empted job would) and resume it: curriculum
+  level, stage, optimiser, counters and RNG continue, so the resumed run ends bit-identical to one
+  that never stopped;
+- a snake whose simulation explodes mid-batch is reset and counted while training goes on, and no
+  NaN reaches the networks.
+"""
 
 import os
 import signal
@@ -8,8 +13,10 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import torch
 
+from envs.snake.simulator import SnakeSim
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 
@@ -88,3 +95,28 @@ def test_killed_snake_run_resumes_bit_identical(tmp_path):
     assert torch.equal(a["rng"]["torch"], b["rng"]["torch"])
     for key in ("task_level", "task_count", "task_reached", "train/loss_objective", "stage"):
         assert resumed[key] == straight[key], key
+
+
+def test_training_goes_on_through_a_diverging_snake(tmp_path, monkeypatch):
+    step_physics = SnakeSim.step_physics
+    calls = {"n": 0}
+
+    def explode_snake_1_every_50th_step(sim: SnakeSim) -> None:
+        calls["n"] += 1
+        if calls["n"] % 50 == 0:
+            sim.datas[1].qvel[:] = 1e12
+        step_physics(sim)
+
+    monkeypatch.setattr(SnakeSim, "step_physics", explode_snake_1_every_50th_step)
+    overrides = [o for o in SHORT_SNAKE_RUN if not o.startswith("total_frames")]
+    metrics = run(compose_config([*overrides, "total_frames=256", f"run_dir={tmp_path}"]))
+
+    n_explosions = 256 // 2 // 50
+    assert metrics["task_diverged"] == n_explosions
+    assert metrics["train/skipped_updates"] == 0  # the reset snake gave finite data
+    state = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert state["counters"]["frames"] == 256
+    for name, value in state["model"].items():
+        assert torch.isfinite(value).all(), name
+    for value in metrics.values():
+        assert np.isfinite(value)
