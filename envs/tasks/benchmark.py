@@ -2,16 +2,23 @@
 
     python -m envs.tasks.benchmark                # throughput for B = 1, 4, 8
     python -m envs.tasks.benchmark --baseline 24576 --curriculum quick --num-envs 8
+    python -m envs.tasks.benchmark --loop snake_ppoc --num-envs 8   # whole training loop vs env
 
 ``--baseline N`` rolls N frames with uniformly random actions and K_f in {0.5, 0.75, 1.0} (the
 quick experiment's options) and prints the curriculum level and task counts reached and the
 return per ``--max-steps`` steps, so a training curve can be compared against what no learning
 achieves.
+
+``--loop EXPERIMENT`` times ``--iterations`` iterations of that training experiment (collect ->
+OptionGAE -> epochs of minibatches, no evaluation) at ``B = --num-envs`` and, in the same
+process right after, the env alone at the same ``B``; it prints both rates and their ratio, the
+share of the loop's wall time that is not simulation.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 
 import torch
@@ -63,6 +70,19 @@ def baseline(frames: int, num_envs: int, curriculum: str, max_steps: int) -> dic
     return env.base_env.metrics() | {"episode_return": per_step * max_steps}
 
 
+def loop_throughput(experiment: str, num_envs: int, iterations: int) -> float:
+    """Frames per second of ``iterations`` training iterations of ``experiment``."""
+    from optionrl.apps.train import compose_config, run  # the trainer is only needed here
+
+    with tempfile.TemporaryDirectory() as run_dir:
+        overrides = [f"experiment={experiment}", f"env.num_envs={num_envs}", "eval.every=0"]
+        overrides += [f"max_iterations={iterations}", "progress_bar=false", f"run_dir={run_dir}"]
+        cfg = compose_config(overrides)
+        metrics = run(cfg)
+    frames = iterations * int(cfg.collector.frames_per_batch)
+    return frames / (60 * metrics["wall_time_min"])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100, help="control steps per batch size")
@@ -70,7 +90,16 @@ def main() -> None:
     parser.add_argument("--curriculum", default="quick")
     parser.add_argument("--baseline", type=int, default=0, help="frames of the random baseline")
     parser.add_argument("--max-steps", type=int, default=500)
+    parser.add_argument("--loop", metavar="EXPERIMENT", help="time this training experiment")
+    parser.add_argument("--iterations", type=int, default=5, help="training iterations (--loop)")
     args = parser.parse_args()
+    if args.loop:
+        b = args.num_envs[0]
+        loop = loop_throughput(args.loop, b, args.iterations)
+        env = throughput(b, args.steps, args.curriculum)
+        print(f"B={b}: training loop {loop:.0f} frames/s, env alone {env:.0f} frames/s, ", end="")
+        print(f"loop/env {loop / env:.2f}")
+        return
     if args.baseline:
         metrics = baseline(args.baseline, args.num_envs[0], args.curriculum, args.max_steps)
         keys = ("task_level", "task_count", "task_reached", "task_starved", "task_missed")
