@@ -14,6 +14,7 @@ from optionrl.modules import (
     EpsilonGreedyOptionPolicy,
     OptionConditionedMLP,
     OptionEncoding,
+    OptionExecutor,
     OptionFeature,
     build_option_agent,
     freeze,
@@ -78,11 +79,19 @@ def test_executor_writes_the_contract_keys_and_switches_only_when_allowed():
     agent = build_option_agent(4, Bounded(-1, 1, shape=(2,)), 3, hidden=(16,))
     with set_exploration_type(ExplorationType.RANDOM):
         td = agent.executor(_td())
-    for key in ["option", "termination", "termination_prob", "option_log_prob", "option_values"]:
+    for key in ["option", "termination", "termination_prob", "option_log_prob"]:
         assert key in td.keys()
+    # the softmax pi_Omega does not read Q_Omega, so acting skips the critic unless asked
+    assert "option_values" not in td.keys() and "option_values" not in agent.executor.out_keys
     assert td["option"].dtype == torch.int64 and td["option"].shape == (6,)
     assert td["termination"].dtype == torch.bool and not td["termination"][0]
-    assert td["option_values"].shape == (6, 3)
+    a = agent
+    asked = OptionExecutor(
+        a.policy, a.termination, a.option_policy, a.critic, write_option_values=True
+    )
+    with set_exploration_type(ExplorationType.RANDOM):
+        q = asked(_td())["option_values"]
+    torch.testing.assert_close(q, a.critic.values([_td()["observation"]]))
     assert torch.equal(td["next", "prev_option"], td["option"])
     keep = ~td["termination"] & ~td["is_init"].squeeze(-1)
     assert torch.equal(td["option"][keep], td["prev_option"][keep])
@@ -161,6 +170,11 @@ def test_epsilon_greedy_option_policy_probabilities():
         td = agent.executor(_td(n_options=4))
     assert torch.equal(td["option"][0], td["option_values"][0].argmax())
     assert td["action"].dtype == torch.int64
+    a = agent
+    with pytest.raises(ValueError, match="reads option_values"):
+        OptionExecutor(
+            a.policy, a.termination, a.option_policy, a.critic, write_option_values=False
+        )
 
 
 def test_factory_reads_composite_specs_and_validates():

@@ -8,7 +8,8 @@ For every environment in the batch at step t (Bacon et al. 2017, Alg. 1; paper S
     a_t    ~ pi(. | s_t, w_t)
 
 It writes ``option``, ``termination``, ``termination_prob``, ``option_log_prob``
-(log pi_Omega(w_t | s_t)), ``option_values`` (if it has a critic), the action keys of the
+(log pi_Omega(w_t | s_t)), ``option_values`` Q_Omega(s_t, .) (when ``write_option_values``;
+by default only for the epsilon-greedy policy over options, which reads it), the action keys of the
 intra-option policy, and ``("next", prev_option) = w_t`` so ``step_mdp`` carries the option
 forward like a recurrent state.
 
@@ -56,6 +57,11 @@ class OptionExecutor(TensorDictModuleBase):
         fixed_option: if not None, w_t is always this option (pi_Omega is not sampled and
             ``option_log_prob`` is 0, since the behaviour choice is deterministic).
         termination_enabled: if False, beta is treated as 0: the option never terminates.
+
+    ``write_option_values`` (default: only if ``option_policy`` is epsilon-greedy) runs the
+    critic on every step to write ``option_values``; a softmax pi_Omega does not need them, and
+    skipping that network pass makes PPOC's acting step ~10% cheaper
+    (``python -m optionrl.objectives.benchmark``).
     """
 
     def __init__(
@@ -72,6 +78,7 @@ class OptionExecutor(TensorDictModuleBase):
         termination_prob_key: str = keys.TERMINATION_PROB,
         option_log_prob_key: str = keys.OPTION_LOG_PROB,
         option_values_key: str = keys.OPTION_VALUES,
+        write_option_values: bool | None = None,
     ):
         super().__init__()
         n_options = policy.n_options
@@ -81,8 +88,15 @@ class OptionExecutor(TensorDictModuleBase):
                     f"{name} has n_options={module.n_options}, the intra-option policy has "
                     f"{n_options}; all option modules must agree"
                 )
-        if isinstance(option_policy, EpsilonGreedyOptionPolicy) and critic is None:
+        greedy = isinstance(option_policy, EpsilonGreedyOptionPolicy)
+        if greedy and critic is None:
             raise ValueError("an epsilon-greedy policy over options needs the critic")
+        if write_option_values is None:
+            write_option_values = greedy
+        if write_option_values and critic is None:
+            raise ValueError("write_option_values=True needs the critic")
+        if greedy and not write_option_values:
+            raise ValueError("an epsilon-greedy policy over options reads option_values")
         if policy.option_key != option_key:
             raise ValueError(
                 f"the intra-option policy reads {policy.option_key!r} but the executor writes "
@@ -100,11 +114,12 @@ class OptionExecutor(TensorDictModuleBase):
         self.termination_prob_key = termination_prob_key
         self.option_log_prob_key = option_log_prob_key
         self.option_values_key = option_values_key
+        self.write_option_values = bool(write_option_values)
         self._fixed_option: int | None = None
         self.termination_enabled = True
         obs_keys = [*termination.observation_keys, *getattr(option_policy, "observation_keys", [])]
         obs_keys += [k for k in policy.in_keys if k != option_key]
-        if critic is not None:
+        if self.write_option_values:
             obs_keys += critic.observation_keys
         self.in_keys = list(dict.fromkeys([*obs_keys, prev_option_key, is_init_key]))
         self.out_keys = [
@@ -112,7 +127,7 @@ class OptionExecutor(TensorDictModuleBase):
             termination_key,
             termination_prob_key,
             option_log_prob_key,
-            *([option_values_key] if critic is not None else []),
+            *([option_values_key] if self.write_option_values else []),
             *policy.out_keys,
             ("next", prev_option_key),
         ]
@@ -144,7 +159,7 @@ class OptionExecutor(TensorDictModuleBase):
         deterministic = is_deterministic()
 
         q = None
-        if self.critic is not None:
+        if self.write_option_values:
             q = self.critic.values([tensordict.get(k) for k in self.critic.observation_keys])
             tensordict.set(self.option_values_key, q)
 
