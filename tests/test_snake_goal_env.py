@@ -58,6 +58,18 @@ def test_actions_are_clamped_and_fixed_kf_removes_the_kf_action():
         _env(fixed_kf=2.0)
 
 
+def test_fixed_kf_env_steps_before_its_specs_were_ever_read():
+    # An eval env (nobody reads its specs before env.rollout) crashed the snake_ppo run here.
+    env = _env(fixed_kf=0.75)
+    drive, seen = env.base_env.sim.drive, []
+    advance = drive.advance
+    drive.advance = lambda action, kf: seen.append(np.asarray(kf)) or advance(action, kf)
+    td = env.reset()
+    td["action"] = torch.zeros(2, 4)
+    env.step(td)
+    np.testing.assert_allclose(seen[0], 0.75)
+
+
 def test_episode_is_the_time_limit_not_the_goal_task():
     env = _env(max_steps=5)
     td = env.rollout(12, break_when_any_done=False)

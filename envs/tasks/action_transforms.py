@@ -44,6 +44,8 @@ class ConstantAction(Transform):
         self._spec = None
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._spec is None:  # specs are built lazily: the env may step before anyone asked
+            self.container.full_action_spec  # noqa: B018 (runs transform_action_spec)
         spec = self._spec
         tensordict.set(
             self.key,
