@@ -1,8 +1,9 @@
-"""Smoke test of the goal env benchmark's training-loop timer (numbers are printed, not tested)."""
+"""Smoke test of the goal env benchmark's loop-vs-env timer (numbers are printed, not tested)."""
 
-from envs.tasks.benchmark import loop_throughput
+from envs.tasks.benchmark import loop_and_env
 
 
-def test_loop_throughput_times_the_requested_iterations():
+def test_loop_and_env_time_both_sides():
     # experiment=tiny: Four Rooms, 64 frames per iteration; any experiment can be timed.
-    assert loop_throughput("tiny", num_envs=2, iterations=1) > 0
+    rates = loop_and_env("tiny", num_envs=2, iterations=1, steps=2, curriculum="quick")
+    assert rates["loop"] > 0 and rates["env"] > 0

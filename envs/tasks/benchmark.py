@@ -4,21 +4,20 @@
     python -m envs.tasks.benchmark --baseline 24576 --curriculum quick --num-envs 8
     python -m envs.tasks.benchmark --loop snake_ppoc --num-envs 8   # whole training loop vs env
 
-``--baseline N`` rolls N frames with uniformly random actions and K_f in {0.5, 0.75, 1.0} (the
-quick experiment's options) and prints the curriculum level and task counts reached and the
+``--baseline N`` rolls N frames with uniformly random actions and K_f drawn from {0.5, 0.75, 1.0}
+and prints the curriculum level and task counts reached and the
 return per ``--max-steps`` steps, so a training curve can be compared against what no learning
 achieves.
 
 ``--loop EXPERIMENT`` times ``--iterations`` iterations of that training experiment (collect ->
 OptionGAE -> epochs of minibatches, no evaluation) at ``B = --num-envs`` and, in the same
-process right after, the env alone at the same ``B``; it prints both rates and their ratio, the
-share of the loop's wall time that is not simulation.
+process right after, the env alone at the same ``B``; it prints both rates and their ratio (the
+share of the loop's wall time spent simulating; the rest is inference, GAE and the updates).
 """
 
 from __future__ import annotations
 
 import argparse
-import tempfile
 import time
 
 import torch
@@ -70,17 +69,19 @@ def baseline(frames: int, num_envs: int, curriculum: str, max_steps: int) -> dic
     return env.base_env.metrics() | {"episode_return": per_step * max_steps}
 
 
-def loop_throughput(experiment: str, num_envs: int, iterations: int) -> float:
-    """Frames per second of ``iterations`` training iterations of ``experiment``."""
-    from optionrl.apps.train import compose_config, run  # the trainer is only needed here
+def loop_and_env(
+    experiment: str, num_envs: int, iterations: int, steps: int, curriculum: str
+) -> dict[str, float]:
+    """Frames/s of ``iterations`` training iterations of ``experiment`` with ``num_envs`` envs,
+    then of the snake goal env alone at the same batch size (``steps`` control steps)."""
+    from optionrl.apps.train import compose_config  # the trainer is only needed here
+    from optionrl.train.benchmark import frames_per_second
 
-    with tempfile.TemporaryDirectory() as run_dir:
-        overrides = [f"experiment={experiment}", f"env.num_envs={num_envs}", "eval.every=0"]
-        overrides += [f"max_iterations={iterations}", "progress_bar=false", f"run_dir={run_dir}"]
-        cfg = compose_config(overrides)
-        metrics = run(cfg)
-    frames = iterations * int(cfg.collector.frames_per_batch)
-    return frames / (60 * metrics["wall_time_min"])
+    per_batch = compose_config([f"experiment={experiment}"]).collector.frames_per_batch
+    loop = frames_per_second(
+        experiment, iterations * int(per_batch), threads=1, overrides=[f"env.num_envs={num_envs}"]
+    )
+    return {"loop": loop, "env": throughput(num_envs, steps, curriculum)}
 
 
 def main() -> None:
@@ -95,10 +96,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.loop:
         b = args.num_envs[0]
-        loop = loop_throughput(args.loop, b, args.iterations)
-        env = throughput(b, args.steps, args.curriculum)
-        print(f"B={b}: training loop {loop:.0f} frames/s, env alone {env:.0f} frames/s, ", end="")
-        print(f"loop/env {loop / env:.2f}")
+        rates = loop_and_env(args.loop, b, args.iterations, args.steps, args.curriculum)
+        print(f"B={b}: training loop {rates['loop']:.0f} frames/s, env alone ", end="")
+        print(f"{rates['env']:.0f} frames/s, loop/env {rates['loop'] / rates['env']:.2f}")
         return
     if args.baseline:
         metrics = baseline(args.baseline, args.num_envs[0], args.curriculum, args.max_steps)

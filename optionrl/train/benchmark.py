@@ -10,14 +10,18 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
-import time
+from collections.abc import Sequence
 
 import torch
 
 from optionrl.apps.train import compose_config, run
 
 
-def frames_per_second(experiment: str, frames: int, threads: int) -> float:
+def frames_per_second(
+    experiment: str, frames: int, threads: int, overrides: Sequence[str] = ()
+) -> float:
+    """Training frames per second of ``experiment`` over ``frames`` frames (collection and
+    updates, no evaluation; the trainer's own loop clock, so building the env is not counted)."""
     with tempfile.TemporaryDirectory() as run_dir:
         cfg = compose_config(
             [
@@ -28,11 +32,11 @@ def frames_per_second(experiment: str, frames: int, threads: int) -> float:
                 "eval.every=0",
                 "logger=none",
                 "progress_bar=false",
+                *overrides,
             ]
         )
-        start = time.perf_counter()
-        run(cfg)
-        return frames / (time.perf_counter() - start)
+        metrics = run(cfg)
+    return frames / (60 * metrics["wall_time_min"])
 
 
 def main(argv: list[str] | None = None) -> dict:
