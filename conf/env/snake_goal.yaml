@@ -13,7 +13,7 @@ factory:
     reward_velocity: 1.0
     reward_goal: 1.0
     # signed: c_v v_g (moving away costs); absolute: c_v |v_g|, the paper's equation as printed,
-    # under which the policy learned to run fast in any direction (docs/training.md).
+    # under which the policy learned to run fast in any direction (docs/snake_results.md).
     velocity_term: signed
     starve_speed: 0.002 # m/s (COM speed over a control step)
     starve_time: 0.06 # s (paper: 60 ms)

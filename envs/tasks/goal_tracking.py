@@ -17,7 +17,8 @@ with ``i`` the current curriculum level and ``l_g = rho_g``. The paper's text sa
 "encourages movement toward the goal", which ``|v_g|`` does not: it pays as much for running away
 (for up to ``miss_steps`` steps, after which a new goal arrives and the running pays again). By
 default the velocity term is therefore signed, ``c_v v_g`` (``velocity_term="signed"``); the
-printed equation is ``velocity_term="absolute"``. See ``docs/training.md`` for what each learned.
+printed equation is ``velocity_term="absolute"``. ``docs/snake_results.md`` shows what each
+taught the snake.
 
 A *task* is one goal. It ends when the head comes within ``r_i`` of the goal (success), when the
 robot starves (its speed stays below ``starve_speed`` for ``starve_time`` seconds) or misses the
