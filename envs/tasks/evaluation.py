@@ -438,13 +438,12 @@ class HeldoutPhysics:
         out_dir = Path(out_dir)
         write_json(out_dir / "metrics.json", metrics)
         names = list(self.variants)
-        fig = Figure(figsize=(7, 4))
-        ax_rate, ax_speed = fig.subplots(1, 2)
-        ax_rate.bar(names, [metrics[f"{n}/all/success_rate"] for n in names])
-        ax_speed.bar(names, [metrics[f"{n}/all/speed_mps"] for n in names])
-        ax_rate.set(ylabel="success rate", ylim=(0, 1))
-        ax_speed.set(ylabel="mean COM speed (m/s)")
-        for ax in (ax_rate, ax_speed):
-            ax.tick_params(axis="x", labelrotation=60)
+        fig = Figure(figsize=(8, 0.4 * len(names) + 1.2))
+        ax_rate, ax_speed = fig.subplots(1, 2, sharey=True)
+        ax_rate.barh(names, [metrics[f"{n}/all/success_rate"] for n in names])
+        ax_speed.barh(names, [metrics[f"{n}/all/speed_mps"] for n in names])
+        ax_rate.set(xlabel="success rate", xlim=(0, 1))
+        ax_speed.set(xlabel="mean COM speed (m/s)")
+        ax_rate.invert_yaxis()  # variants top to bottom in config order
         _save(fig, out_dir / "heldout_physics.png")
         return metrics
