@@ -3,11 +3,19 @@
     python -m envs.tasks.benchmark                # throughput for B = 1, 4, 8
     python -m envs.tasks.benchmark --baseline 24576 --curriculum quick --num-envs 8
     python -m envs.tasks.benchmark --loop snake_ppoc --num-envs 8   # whole training loop vs env
+    python -m envs.tasks.benchmark --steer 2 --levels 0 3 6 --curriculum paper --steps 600
 
 ``--baseline N`` rolls N frames with uniformly random actions and K_f drawn from {0.5, 0.75, 1.0}
 and prints the curriculum level and task counts reached and the
 return per ``--max-steps`` steps, so a training curve can be compared against what no learning
 achieves.
+
+``--steer GAIN`` runs the hand-written controller ``a_i = GAIN * theta_g`` on every link with
+K_f = 1 (no learning; Table II DR on, ``--nominal`` for the nominal snake) at each of
+``--levels`` and prints its success rate: how well posed the task is, and what a learned policy
+must beat. With ``--num-envs 16 --steps 600`` on the paper curriculum: nominal snake, GAIN 2:
+96%, 92%, 87% at levels 0, 3, 6; with DR, GAIN 1: 84% and 58% at levels 0 and 6, GAIN 2: 53%,
+48%, 45% (stronger bias saturates the randomised snakes' turns).
 
 ``--loop EXPERIMENT`` times ``--iterations`` iterations of that training experiment (collect ->
 OptionGAE -> epochs of minibatches, no evaluation) at ``B = --num-envs`` and, in the same
@@ -22,6 +30,7 @@ import time
 
 import torch
 
+from envs.tasks.evaluation import fixed_level, goal_env
 from envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
 
 KF_OPTIONS = torch.tensor([0.5, 0.75, 1.0])
@@ -69,6 +78,40 @@ def baseline(frames: int, num_envs: int, curriculum: str, max_steps: int) -> dic
     return env.base_env.metrics() | {"episode_return": per_step * max_steps}
 
 
+def steering_controller(
+    gain: float,
+    levels: list[int],
+    steps: int,
+    num_envs: int,
+    curriculum: str,
+    randomize: bool = True,
+) -> dict[int, float]:
+    """Success rate per held curriculum level of ``a_i = gain * theta_g`` on every link with
+    K_f = 1 (``theta_g`` > 0: the goal is to the left of the motion), Table II DR if
+    ``randomize``."""
+    env = make_snake_goal_env(
+        num_envs,
+        load_curriculum(curriculum),
+        domain_randomization={"enabled": randomize},
+        max_steps=10**6,
+        seed=0,
+    )
+    task, n_links = goal_env(env).task, env.full_action_spec["action"].shape[-1]
+    rates = {}
+    for level in levels:
+        with fixed_level(task, level):
+            before = dict(task.tracking.counts)
+            td = env.reset()
+            for _ in range(steps):
+                theta_g = td["goal_state"][:, 2:3]
+                td["action"] = (gain * theta_g).expand(num_envs, n_links)
+                td["kf"] = torch.ones(num_envs)
+                td = env.step(td)["next"]
+            counts = {k: n - before[k] for k, n in task.tracking.counts.items()}
+        rates[level] = counts["reached"] / max(sum(counts.values()), 1)
+    return rates
+
+
 def loop_and_env(
     experiment: str, num_envs: int, iterations: int, steps: int, curriculum: str
 ) -> dict[str, float]:
@@ -93,7 +136,16 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=500)
     parser.add_argument("--loop", metavar="EXPERIMENT", help="time this training experiment")
     parser.add_argument("--iterations", type=int, default=5, help="training iterations (--loop)")
+    parser.add_argument("--steer", type=float, metavar="GAIN", help="run a = GAIN * theta_g")
+    parser.add_argument("--levels", type=int, nargs="+", default=[0], help="levels (--steer)")
+    parser.add_argument("--nominal", action="store_true", help="DR off (--steer)")
     args = parser.parse_args()
+    if args.steer is not None:
+        rates = steering_controller(
+            args.steer, args.levels, args.steps, args.num_envs[0], args.curriculum, not args.nominal
+        )
+        print(" ".join(f"level {k}: success {v:.2f}" for k, v in rates.items()))
+        return
     if args.loop:
         b = args.num_envs[0]
         rates = loop_and_env(args.loop, b, args.iterations, args.steps, args.curriculum)
