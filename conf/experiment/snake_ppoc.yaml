@@ -15,7 +15,9 @@ algo:
   loss:
     # Deliberation cost xi of the termination loss beta (Q - V + xi) is a margin on Q - V, whose
     # scale here is ~ reward / (1 - gamma) ~ 50: with the default 0.01 the options switched on 96%
-    # of the steps (snake_quick, 40,960 frames); 0.5 gives options lasting ~18 steps (5% switches).
+    # of the steps (a 40,960-frame run with the |v_g| reward); 0.5 gave options lasting ~18 steps
+    # there, and in stage 2 of the paper-setting run switching died out within 60k frames
+    # (docs/snake_results.md).
     termination_margin: 0.5
   n_options: 6
   hidden: [128, 128]
