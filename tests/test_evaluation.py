@@ -40,6 +40,7 @@ TINY = [
     "collector.frames_per_batch=128",
     "total_frames=128",
     "checkpoint.every=1",
+    "progress_bar=false",
 ]
 NO_DR = {"factory": {"max_steps": 100_000, "domain_randomization": {"enabled": False}}}
 

@@ -9,7 +9,6 @@ defaults:
   - snake_ppoc
   - _self_
 total_frames: 81_920
-progress_bar: false
 env:
   num_envs: 8
 checkpoint:
