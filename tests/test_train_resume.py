@@ -56,6 +56,13 @@ def test_max_minutes_and_stop_when_end_the_run_early(tmp_path):
         assert state["counters"]["iteration"] == 1, name
 
 
+def test_stop_when_typo_is_reported(tmp_path, caplog):
+    with caplog.at_level("WARNING", logger="optionrl.train.trainer"):
+        run(tiny_cfg(tmp_path, "stop_when=option_durations"))
+    assert "stop_when='option_durations' was not logged" in caplog.text
+    assert "did you mean ['option_duration'" in caplog.text
+
+
 def test_resume_is_bit_identical(tmp_path):
     straight, split = tmp_path / "straight", tmp_path / "split"
     run(tiny_cfg(straight, "total_frames=256", *STAGES))

@@ -8,6 +8,7 @@ its last checkpoint left it; with ``reset_at_each_iter=True`` the continuation i
 
 from __future__ import annotations
 
+import difflib
 import json
 import logging
 import time
@@ -70,6 +71,21 @@ class TrainSettings:
             raise ValueError(f"max_minutes must be > 0 or null, got {self.max_minutes}")
         if self.minibatch_size is not None and self.minibatch_size < 1:
             raise ValueError(f"minibatch_size must be >= 1 or null, got {self.minibatch_size}")
+
+
+def warn_if_not_logged(name: str | None, metrics: dict[str, float]) -> None:
+    """Warn (once, after the first iteration) when the ``stop_when`` metric was not logged: a
+    typo would otherwise let the run go on to ``total_frames`` silently."""
+    if name is None or name in metrics:
+        return
+    close = difflib.get_close_matches(name, list(metrics), n=3)
+    hint = f"did you mean {close}?" if close else f"logged: {sorted(metrics)}"
+    log.warning(
+        "stop_when=%r was not logged in the first iteration, so the run stops on it only if it "
+        "appears later; %s",
+        name,
+        hint,
+    )
 
 
 def loss_total(loss_td: TensorDictBase) -> torch.Tensor:
@@ -153,6 +169,8 @@ class Trainer:
             self.episodes += int(metrics.get("episodes", 0))
             if self.schedule.update(self.frames, self.episodes, metrics):
                 self._apply_stage()
+            if self.iteration == start + 1:
+                warn_if_not_logged(s.stop_when, metrics)
             now = time.monotonic()
             self.wall_time, clock = self.wall_time + now - clock, now
             last = (
