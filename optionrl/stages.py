@@ -4,7 +4,9 @@ The paper (Sec. VI-A) trains in two stages: stage 1 fixes the option at K_f = 1.
 probability beta = 0 and trains the intra-option policy (and the critic); "when both the task level
 and the reward cannot increase anymore" stage 2 lets termination and the policy over options learn
 too. A :class:`StageSchedule` is a list of :class:`Stage` s, each with an exit condition: a frame
-budget, an episode budget, or the plateau of one or more named metrics (all must plateau).
+budget, an episode budget, a named metric reaching a value (e.g. ``task_passed_final`` = 1: stage 1
+already passed the whole curriculum), or the plateau of one or more named metrics (all must
+plateau).
 
 Plateau rule (:class:`PlateauTracker`): the tracked value is the mean of the last ``window``
 reported values, m_k = mean(x_{k-window+1..k}). The best value is updated whenever
@@ -105,7 +107,8 @@ class Stage:
     1.0) and is resolved against the option feature table with :meth:`StageSchedule.resolve`.
     ``termination_enabled=False`` makes the executor treat beta as 0. Exit conditions are counted
     from the start of the stage; the stage ends when any of ``max_frames`` / ``max_episodes`` is
-    reached or all ``plateau`` metrics have plateaued. A stage without exit condition is final.
+    reached, any metric of ``until`` (name -> value) is reported at or above its value, or all
+    ``plateau`` metrics have plateaued. A stage without exit condition is final.
     """
 
     name: str
@@ -115,6 +118,7 @@ class Stage:
     termination_enabled: bool = True
     max_frames: int | None = None
     max_episodes: int | None = None
+    until: Mapping[str, float] = field(default_factory=dict)
     plateau: tuple[PlateauSpec, ...] = ()
 
     def __post_init__(self) -> None:
@@ -136,6 +140,11 @@ class Stage:
             value = getattr(self, budget)
             if value is not None and value < 1:
                 raise ValueError(f"stage {self.name!r}: {budget} must be >= 1, got {value}")
+        for metric, value in self.until.items():
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(
+                    f"stage {self.name!r}: until.{metric} must be a number, got {value!r}"
+                )
 
     @property
     def frozen(self) -> tuple[str, ...]:
@@ -143,7 +152,12 @@ class Stage:
 
     @property
     def is_final(self) -> bool:
-        return self.max_frames is None and self.max_episodes is None and not self.plateau
+        return (
+            self.max_frames is None
+            and self.max_episodes is None
+            and not self.until
+            and not self.plateau
+        )
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> Stage:
@@ -155,6 +169,8 @@ class Stage:
         cfg["plateau"] = tuple(PlateauSpec(**dict(p)) for p in plateau)
         if "train" in cfg:
             cfg["train"] = tuple(cfg["train"])
+        if "until" in cfg:
+            cfg["until"] = dict(cfg["until"] or {})
         try:
             return cls(**cfg)
         except TypeError as err:
@@ -248,6 +264,9 @@ class StageSchedule:
             reasons.append(f"{frames - self.start_frames} frames")
         if stage.max_episodes is not None and episodes - self.start_episodes >= stage.max_episodes:
             reasons.append(f"{episodes - self.start_episodes} episodes")
+        for metric, value in stage.until.items():
+            if metrics.get(metric, float("-inf")) >= value:
+                reasons.append(f"{metric} = {metrics[metric]:g}")
         if self._trackers:
             for tracker in self._trackers:
                 value = metrics.get(tracker.spec.metric)

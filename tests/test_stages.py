@@ -97,6 +97,21 @@ def test_frame_and_episode_budgets_count_from_stage_start():
     assert schedule.transitions[0]["reason"] == "100 frames"
 
 
+def test_until_ends_the_stage_when_a_metric_reaches_its_value():
+    plateau = (PlateauSpec("level", patience=100),)
+    schedule = StageSchedule([Stage("a", until={"passed": 1.0}, plateau=plateau), Stage("b")])
+    assert not schedule.current.is_final
+    assert not schedule.update(1, 1, {"level": 3.0})  # missing: no exit
+    assert not schedule.update(2, 2, {"level": 4.0, "passed": 0.0})
+    assert schedule.update(3, 3, {"level": 4.0, "passed": 1.0})  # long before the plateau
+    assert schedule.current.name == "b"
+    assert schedule.transitions[-1]["reason"] == "passed = 1"
+    stage = Stage.from_config({"name": "x", "until": {"task_passed_final": 1}})
+    assert stage.until == {"task_passed_final": 1}
+    with pytest.raises(ValueError, match=r"until\.task_level must be a number"):
+        Stage.from_config({"name": "x", "until": {"task_level": "high"}})
+
+
 def test_plateau_of_all_metrics_needed_and_missing_metric_skipped():
     plateau = (PlateauSpec("level", patience=2), PlateauSpec("reward", patience=2))
     schedule = paper_like_schedule(plateau=plateau)

@@ -56,6 +56,13 @@ def test_max_minutes_and_stop_when_end_the_run_early(tmp_path):
         assert state["counters"]["iteration"] == 1, name
 
 
+def test_stage_until_switches_on_a_logged_metric(tmp_path):
+    # option_duration (steps) is >= 1 from the first batch: stage 2 starts after iteration 1.
+    run(tiny_cfg(tmp_path, "stage=fixed_then_free", "+stage.stages.0.until={option_duration: 1}"))
+    schedule = load_checkpoint(tmp_path / "checkpoints" / "last.pt")["schedule"]
+    assert schedule["index"] == 1 and schedule["transitions"][0]["frames"] == 64
+
+
 def test_stop_when_typo_is_reported(tmp_path, caplog):
     with caplog.at_level("WARNING", logger="optionrl.train.trainer"):
         run(tiny_cfg(tmp_path, "stop_when=option_durations"))
