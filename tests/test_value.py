@@ -101,12 +101,10 @@ def test_option_gae_matches_python_loop(mode, lmbda):
     rollout = _rollout(rng, batch=2, time=7)
     td = _as_tensordict(*rollout)
     gamma = 0.9
-    estimator = OptionGAE(
+    estimator = OptionGAE.from_agent(
+        agent,
         gamma=gamma,
         lmbda=lmbda,
-        critic=agent.critic,
-        termination=agent.termination,
-        option_policy=agent.option_policy,
         state_value=mode,
     )
     estimator(td)
@@ -127,12 +125,10 @@ def test_option_gae_honours_the_behaviour_overrides(termination_enabled, fixed_o
     agent.executor.fixed_option = fixed_option
     rollout = _rollout(rng, batch=2, time=7)
     td = _as_tensordict(*rollout)
-    OptionGAE(
+    OptionGAE.from_agent(
+        agent,
         gamma=0.9,
         lmbda=0.7,
-        critic=agent.critic,
-        termination=agent.termination,
-        option_policy=agent.option_policy,
         behaviour=agent.executor,
     )(td)
     adv, _, _ = _reference(
@@ -153,12 +149,10 @@ def test_truncation_bootstraps_but_termination_does_not():
     tables = (rng.normal(size=(S, K, A)), rng.normal(size=(S, K)), rng.normal(size=(S, K)), None)
     agent = tabular_agent(*tables)
     rollout = _rollout(rng, batch=2, time=7)
-    estimator = OptionGAE(
+    estimator = OptionGAE.from_agent(
+        agent,
         gamma=0.9,
         lmbda=0.0,
-        critic=agent.critic,
-        termination=agent.termination,
-        option_policy=agent.option_policy,
     )
     td_term = estimator(_as_tensordict(*rollout))
     states, next_states, options, rewards, terminated, truncated = rollout
@@ -195,12 +189,10 @@ def test_single_option_reduces_to_torchrl_gae():
         },
         batch_size=[batch, time],
     )
-    ours = OptionGAE(
+    ours = OptionGAE.from_agent(
+        agent,
         gamma=0.97,
         lmbda=0.9,
-        critic=agent.critic,
-        termination=agent.termination,
-        option_policy=agent.option_policy,
     )(td.clone())
     value_net = TensorDictModule(
         agent.critic.module, in_keys=["observation"], out_keys=["state_value"]
@@ -214,19 +206,15 @@ def test_single_option_reduces_to_torchrl_gae():
 def test_option_gae_rejects_bad_inputs():
     agent = build_option_agent(4, Bounded(-1, 1, shape=(2,)), 2, hidden=(8,))
     with pytest.raises(ValueError, match="gamma"):
-        OptionGAE(
+        OptionGAE.from_agent(
+            agent,
             gamma=1.5,
             lmbda=0.9,
-            critic=agent.critic,
-            termination=agent.termination,
-            option_policy=agent.option_policy,
         )
-    estimator = OptionGAE(
+    estimator = OptionGAE.from_agent(
+        agent,
         gamma=0.9,
         lmbda=0.9,
-        critic=agent.critic,
-        termination=agent.termination,
-        option_policy=agent.option_policy,
     )
     with pytest.raises(ValueError, match="time dimension"):
         estimator(TensorDict({"observation": torch.zeros(4)}, batch_size=[]))

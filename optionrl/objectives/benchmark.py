@@ -92,12 +92,10 @@ def main() -> None:
         )
 
     rollout = _rollout(agent, args.obs_dim, 8, 512)
-    ours = OptionGAE(
+    ours = OptionGAE.from_agent(
+        agent,
         gamma=0.99,
         lmbda=0.95,
-        critic=agent.critic,
-        termination=agent.termination,
-        option_policy=agent.option_policy,
     )
     theirs = GAE(gamma=0.99, lmbda=0.95, value_network=value_net)
     t_ours = _time(lambda: ours(rollout.clone()), args.repeats // 5 + 1)

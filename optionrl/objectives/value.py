@@ -38,6 +38,7 @@ from torchrl.objectives.value.functional import (
 )
 
 from optionrl import keys
+from optionrl.modules.agent import OptionAgent
 from optionrl.modules.critic import OptionValueCritic
 from optionrl.modules.executor import OptionExecutor
 from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
@@ -150,6 +151,27 @@ class OptionGAE(nn.Module):
         self.terms = OptionValueTerms(critic, termination, option_policy, state_value)
         self.behaviour = behaviour
         self.tensor_keys = self._AcceptedKeys()
+
+    @classmethod
+    def from_agent(
+        cls,
+        agent: OptionAgent,
+        *,
+        gamma: float,
+        lmbda: float,
+        state_value: StateValueMode = "policy",
+        behaviour: OptionExecutor | None = None,
+    ) -> OptionGAE:
+        """The estimator over ``agent``'s critic, termination head and policy over options."""
+        return cls(
+            gamma=gamma,
+            lmbda=lmbda,
+            critic=agent.critic,
+            termination=agent.termination,
+            option_policy=agent.option_policy,
+            state_value=state_value,
+            behaviour=behaviour,
+        )
 
     def set_keys(self, **kwargs: str) -> None:
         for name, value in kwargs.items():
