@@ -160,7 +160,7 @@ class Trainer:
         s = self.settings
         collector = self._make_collector()
         bar = tqdm(total=s.total_frames, initial=self.frames, disable=not s.progress_bar)
-        start, started, clock = self.iteration, time.monotonic(), time.monotonic()
+        start, start_wall_time, clock = self.iteration, self.wall_time, time.monotonic()
         for batch in collector:
             self.iteration += 1
             self.frames += batch.numel()
@@ -176,7 +176,10 @@ class Trainer:
             last = (
                 self.frames >= s.total_frames
                 or (s.max_iterations is not None and self.iteration - start >= s.max_iterations)
-                or (s.max_minutes is not None and now - started >= 60 * s.max_minutes)
+                or (
+                    s.max_minutes is not None
+                    and self.wall_time - start_wall_time >= 60 * s.max_minutes
+                )
                 or (s.stop_when is not None and metrics.get(s.stop_when, 0.0) >= 1.0)
             )
             if s.eval_every and (self.iteration % s.eval_every == 0 or last):
