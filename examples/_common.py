@@ -26,11 +26,13 @@ DPI = 150
 REPO = Path(__file__).resolve().parents[1]
 
 
-def make_parser(name: str, description: str) -> argparse.ArgumentParser:
-    """Parser with the options every figure script shares: ``--out`` and ``--quick``."""
+def make_parser(name: str, description: str, quick: bool = True) -> argparse.ArgumentParser:
+    """Parser with the options the figure scripts share: ``--out`` and (if ``quick``, for the
+    scripts that compute something) ``--quick``."""
     parser = argparse.ArgumentParser(prog=f"{name}.py", description=description)
     parser.add_argument("--out", type=Path, default=Path("outputs") / name, help="output directory")
-    parser.add_argument("--quick", action="store_true", help="tiny run (seconds) for smoke tests")
+    if quick:
+        parser.add_argument("--quick", action="store_true", help="tiny run (seconds) for tests")
     return parser
 
 

@@ -67,7 +67,7 @@ def plot(variants: list[str], runs: dict[str, dict[str, float]]) -> plt.Figure:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = make_parser("robustness", __doc__.splitlines()[0])
+    parser = make_parser("robustness", __doc__.splitlines()[0], quick=False)  # reads metrics only
     parser.add_argument("--metrics", type=Path, nargs="+", required=True)
     parser.add_argument("--labels", nargs="+", required=True)
     args = parser.parse_args(argv)
