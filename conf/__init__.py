@@ -1,1 +1,1 @@
-"""Hydra configs of optionrl (loaded by the apps as ``pkg://conf``)."""
+"""Hydra configs of optionrl (loaded by the apps as ``pkg://optionrl.conf``)."""

@@ -17,10 +17,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-import envs
-from envs.cpg import MatsuokaParams
-from envs.cpg.analysis import oscillation_period, simulate
-from envs.snake import SnakeSim
+import optionrl_envs
+from optionrl_envs.cpg import MatsuokaParams
+from optionrl_envs.cpg.analysis import oscillation_period, simulate
+from optionrl_envs.snake import SnakeSim
 
 DPI = 150
 REPO = Path(__file__).resolve().parents[1]
@@ -83,7 +83,7 @@ def source_revision(paths: tuple[str, ...] = ("envs/snake", "envs/cpg")) -> dict
         "commit": commit,
         "paths": list(paths),
         "uncommitted_changes": None if status is None else bool(status),
-        "envs_imported_from": str(Path(envs.__file__).resolve().parent),
+        "envs_imported_from": str(Path(optionrl_envs.__file__).resolve().parent),
     }
 
 

@@ -25,8 +25,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from envs.cpg import TABLE_I, MatsuokaParams
-from envs.cpg.analysis import (
+from optionrl_envs.cpg import TABLE_I, MatsuokaParams
+from optionrl_envs.cpg.analysis import (
     cycle_average,
     is_oscillating,
     oscillation_period,

@@ -1,6 +1,6 @@
 """Paper Fig. turn (a)-(d): steering by biased tonic amplitudes and by biased duty cycles.
 
-Paper Sec. IV-A. Five snakes of one batched :class:`envs.snake.SnakeSim` at K_f = 1, driven
+Paper Sec. IV-A. Five snakes of one batched :class:`optionrl_envs.snake.SnakeSim` at K_f = 1, driven
 through the raw tonic-input path (``begin_step(..., tonic=...)``), eq. (bvec) order
 [u_1^e, u_1^f, u_2^e, ...]:
 
@@ -40,7 +40,7 @@ from _common import (
 )
 from tqdm import tqdm
 
-from envs.snake import SnakeConfig, SnakeSim
+from optionrl_envs.snake import SnakeConfig, SnakeSim
 
 PREFIX = "steering"
 DUTY_FRACTION = 1.0 / 12.0

@@ -27,14 +27,14 @@ from _common import make_parser, save_figure, write_metrics
 from matplotlib.collections import LineCollection
 from omegaconf import DictConfig, OmegaConf
 
-from envs.tasks.evaluation import (
+from optionrl_envs.tasks.evaluation import (
     Trace,
     fixed_level,
     goal_env,
     rollout_trace,
     tracking_metrics,
 )
-from envs.tasks.goal_tracking import TASK_OUTCOMES
+from optionrl_envs.tasks.goal_tracking import TASK_OUTCOMES
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
 from optionrl.train.checkpoint import load_checkpoint
 from optionrl.train.task_hooks import restore_task_state

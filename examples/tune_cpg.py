@@ -9,7 +9,7 @@ where, measured on the head at t = T: v_d is the velocity along the initial head
 theta_d the heading deviation from the initial heading and s_d the distance travelled along the
 initial heading line (all instantaneous, as the paper states). CMA-ES (``cma``) searches the
 logarithms of the parameters inside box bounds. Candidates violating the oscillation conditions
-(``envs.cpg.oscillation_slacks``) are not simulated: they get a penalty cost above every feasible
+(``optionrl_envs.cpg.oscillation_slacks``) are not simulated: they get a penalty cost above every feasible
 cost, growing with the size of the violation. Rollouts that diverge are penalised the same way.
 
 Outputs in ``--out`` (default ``outputs/tune_cpg``): ``metrics.json`` (best parameters, their
@@ -34,8 +34,8 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from envs.cpg import TABLE_I, MatsuokaParams, oscillation_slacks
-from envs.snake import SnakeConfig, SnakeSim, build_model
+from optionrl_envs.cpg import TABLE_I, MatsuokaParams, oscillation_slacks
+from optionrl_envs.snake import SnakeConfig, SnakeSim, build_model
 
 # Tuned fields of MatsuokaParams and their search box (natural units; searched in log space).
 BOUNDS: dict[str, tuple[float, float]] = {
@@ -76,7 +76,7 @@ def locomotion_fitness(
 
 
 class SnakeFitness:
-    """Open-loop rollouts of the MuJoCo snake (``envs.snake.SnakeSim``), tonic inputs 1, K_f = 1.
+    """Open-loop rollouts of the MuJoCo snake (``optionrl_envs.snake.SnakeSim``), tonic inputs 1, K_f = 1.
 
     A ``SnakeSim`` drives all its snakes with one ``MatsuokaParams``, so each candidate runs in
     its own single-snake simulator; the MuJoCo model is built once and shared.

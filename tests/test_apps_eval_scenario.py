@@ -10,7 +10,7 @@ from optionrl.apps.eval import run_eval
 
 def test_moving_target_scenario_from_the_command_line_config(tmp_path):
     ckpt = make_tiny_checkpoint(tmp_path)
-    with initialize_config_module(config_module="conf", version_base="1.3"):
+    with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
         cfg = compose(
             "eval",
             overrides=[

@@ -1,9 +1,9 @@
-"""Trace measurements (envs.cpg.analysis) on signals with known answers."""
+"""Trace measurements (optionrl_envs.cpg.analysis) on signals with known answers."""
 
 import numpy as np
 import pytest
 
-from envs.cpg.analysis import (
+from optionrl_envs.cpg.analysis import (
     cycle_average,
     oscillation_period,
     phase_lags_deg,

@@ -6,8 +6,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from envs.cpg import TABLE_I, MatsuokaNetwork
-from envs.cpg.analysis import (
+from optionrl_envs.cpg import TABLE_I, MatsuokaNetwork
+from optionrl_envs.cpg.analysis import (
     cycle_average,
     oscillation_period,
     phase_lags_deg,

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from envs.cpg import TABLE_I, MatsuokaNetwork, MatsuokaParams
-from envs.cpg.analysis import phase_lags_deg
+from optionrl_envs.cpg import TABLE_I, MatsuokaNetwork, MatsuokaParams
+from optionrl_envs.cpg.analysis import phase_lags_deg
 
 # Small hand-checkable network: 1 + tau_r/tau_a = 1.5 < a = 2 < 1 + b = 4, (2-1)^2 < 24.
 HAND = MatsuokaParams(

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.special import expit
 
-from envs.cpg import (
+from optionrl_envs.cpg import (
     TABLE_I,
     MatsuokaParams,
     decode_action,

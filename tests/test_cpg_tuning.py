@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from envs.cpg import TABLE_I, MatsuokaParams
+from optionrl_envs.cpg import TABLE_I, MatsuokaParams
 
 SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "tune_cpg.py"
 
@@ -88,7 +88,7 @@ def test_tune_rejects_bad_settings(tune_cpg) -> None:
 
 
 def test_snake_fitness_measures_the_head_at_t(tune_cpg) -> None:
-    from envs.snake import SnakeConfig, SnakeSim
+    from optionrl_envs.snake import SnakeConfig, SnakeSim
 
     weights = tune_cpg.FitnessWeights(duration=0.5)
     fit = tune_cpg.SnakeFitness(weights=weights)

@@ -1,4 +1,4 @@
-"""envs.tasks.evaluation: task bookkeeping by hand, target paths, held level and physics, and the
+"""optionrl_envs.tasks.evaluation: task bookkeeping by hand, target paths, held level and physics, and the
 three scenarios on a tiny trained checkpoint (paper Sec. VI)."""
 
 import json
@@ -10,9 +10,9 @@ import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from envs.snake import SnakeConfig
-from envs.snake.torchrl_env import SnakeEnv
-from envs.tasks.evaluation import (
+from optionrl_envs.snake import SnakeConfig
+from optionrl_envs.snake.torchrl_env import SnakeEnv
+from optionrl_envs.tasks.evaluation import (
     FixedGoals,
     HeldoutPhysics,
     MovingTarget,
@@ -25,8 +25,8 @@ from envs.tasks.evaluation import (
     task_outcomes,
     tracking_metrics,
 )
-from envs.tasks.goal_tracking import TASK_OUTCOMES
-from envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
+from optionrl_envs.tasks.goal_tracking import TASK_OUTCOMES
+from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
 from optionrl.apps.train import compose_config, run
 
 REPO = Path(__file__).resolve().parents[1]

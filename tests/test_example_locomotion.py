@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from envs.snake import SnakeConfig
+from optionrl_envs.snake import SnakeConfig
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from test_evaluation import make_tiny_checkpoint
 
-from envs.tasks.evaluation import Trace
-from envs.tasks.goal_tracking import TASK_OUTCOMES
+from optionrl_envs.tasks.evaluation import Trace
+from optionrl_envs.tasks.goal_tracking import TASK_OUTCOMES
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -5,7 +5,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from envs.four_rooms import EAST_DOORWAY, FourRoomsEnv, parse_layout, transition_table
+from optionrl_envs.four_rooms import EAST_DOORWAY, FourRoomsEnv, parse_layout, transition_table
 
 
 def test_layout_has_104_cells_and_east_doorway_is_62():

@@ -2,7 +2,7 @@
 
 import pytest
 
-from envs.snake import benchmark
+from optionrl_envs.snake import benchmark
 
 
 @pytest.mark.slow

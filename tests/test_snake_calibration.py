@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from envs.snake import SnakeConfig, SnakeSim, build_model
-from envs.snake.openloop import forward_and_sideways, heading_change, mean_velocity, rollout_tonic
-from envs.snake.speed_table import speed_table
+from optionrl_envs.snake import SnakeConfig, SnakeSim, build_model
+from optionrl_envs.snake.openloop import forward_and_sideways, heading_change, mean_velocity, rollout_tonic
+from optionrl_envs.snake.speed_table import speed_table
 
 CFG = SnakeConfig()
 DT = CFG.control_timestep

@@ -7,9 +7,9 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from envs.snake import SnakeConfig, SnakeEnv, load
-from envs.snake.openloop import forward_and_sideways
-from envs.snake.speed_table import speed_table
+from optionrl_envs.snake import SnakeConfig, SnakeEnv, load
+from optionrl_envs.snake.openloop import forward_and_sideways
+from optionrl_envs.snake.speed_table import speed_table
 
 
 def _step(env: SnakeEnv, td, action, kf):
@@ -112,7 +112,7 @@ def test_divergence_flags_resets_and_never_emits_nan(caplog):
     for _ in range(5):
         td = _step(env, td, np.zeros((3, 4)), np.ones(3))
     env.sim.datas[1].qvel[:] = 1e12  # force an explosion of snake 1
-    with caplog.at_level(logging.WARNING, logger="envs.snake.simulator"):
+    with caplog.at_level(logging.WARNING, logger="optionrl_envs.snake.simulator"):
         out = _step(env, td, np.zeros((3, 4)), np.ones(3))
     assert "diverged for snakes [1]" in caplog.text
     assert out["diverged"].ravel().tolist() == [False, True, False]
@@ -192,8 +192,8 @@ def test_speed_table_shape_sign_and_bad_window():
 
 
 def test_cpg_drive_records_the_tonic_inputs_it_applied():
-    from envs.cpg import decode_action
-    from envs.snake import CpgDrive, SnakeConfig
+    from optionrl_envs.cpg import decode_action
+    from optionrl_envs.snake import CpgDrive, SnakeConfig
 
     drive = CpgDrive(SnakeConfig(), batch_size=2)
     np.testing.assert_allclose(drive.tonic, 0.5)  # neutral u^e = u^f = 0.5 before any step

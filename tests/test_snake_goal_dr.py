@@ -7,14 +7,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from envs.snake import SnakeConfig, SnakeSim, build_model
-from envs.tasks.curriculum import Curriculum, CurriculumLevel
-from envs.tasks.domain_randomization import (
+from optionrl_envs.snake import SnakeConfig, SnakeSim, build_model
+from optionrl_envs.tasks.curriculum import Curriculum, CurriculumLevel
+from optionrl_envs.tasks.domain_randomization import (
     PAPER_RANGES,
     DomainRandomizationConfig,
     DomainRandomizer,
 )
-from envs.tasks.snake_goal import SnakeGoalTask
+from optionrl_envs.tasks.snake_goal import SnakeGoalTask
 
 CONFIG = SnakeConfig()
 CURRICULUM = Curriculum((CurriculumLevel(0.3, 0.5, 0.5, 0.8, 0.5),), window=4)

@@ -10,8 +10,8 @@ from hydra import compose, initialize_config_module
 from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-import envs.tasks
-from envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
+import optionrl_envs.tasks
+from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
 from optionrl.apps.train import run
 from optionrl.train.algorithms import check_policy_on_env
@@ -93,7 +93,7 @@ def test_task_state_and_metrics_through_trainer_hooks():
 
 
 def _compose(*overrides):
-    with initialize_config_module(config_module="conf", version_base="1.3"):
+    with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
         return compose("train", overrides=list(overrides))
 
 
@@ -134,8 +134,8 @@ def test_tiny_snake_run_checkpoints_and_resumes_task_state(tmp_path):
 
 
 def test_gymnasium_face_registers_and_passes_check_env():
-    assert envs.tasks.GYM_ID in gymnasium.registry
-    env = gymnasium.make(envs.tasks.GYM_ID, curriculum="quick")
+    assert optionrl_envs.tasks.GYM_ID in gymnasium.registry
+    env = gymnasium.make(optionrl_envs.tasks.GYM_ID, curriculum="quick")
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=3)
     again, _ = env.reset(seed=3)

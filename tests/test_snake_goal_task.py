@@ -4,10 +4,10 @@ the previous action, goal resampling on reach / miss / divergence, and the faces
 import numpy as np
 import pytest
 
-from envs.snake import SnakeConfig, SnakeEnv, SnakeSim, load
-from envs.tasks.curriculum import Curriculum, CurriculumLevel
-from envs.tasks.goal_tracking import GoalTrackingConfig
-from envs.tasks.snake_goal import SnakeGoalTask, load_curriculum
+from optionrl_envs.snake import SnakeConfig, SnakeEnv, SnakeSim, load
+from optionrl_envs.tasks.curriculum import Curriculum, CurriculumLevel
+from optionrl_envs.tasks.goal_tracking import GoalTrackingConfig
+from optionrl_envs.tasks.snake_goal import SnakeGoalTask, load_curriculum
 
 CONFIG = SnakeConfig()
 DT = CONFIG.control_timestep

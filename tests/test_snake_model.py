@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from envs.snake import SnakeConfig, SnakeLayout, SnakeSim, build_model, chamber_commands
-from envs.snake.model import GRAVITY
-from envs.snake.sensors import curvatures
+from optionrl_envs.snake import SnakeConfig, SnakeLayout, SnakeSim, build_model, chamber_commands
+from optionrl_envs.snake.model import GRAVITY
+from optionrl_envs.snake.sensors import curvatures
 
 
 def _forward(model: mujoco.MjModel) -> mujoco.MjData:

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import torch
 
-from envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.simulator import SnakeSim
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 

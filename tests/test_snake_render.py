@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from envs.snake import SnakeConfig
-from envs.snake.render import render_snake
+from optionrl_envs.snake import SnakeConfig
+from optionrl_envs.snake.render import render_snake
 
 
 def _gl_unavailable_reason() -> str | None:

@@ -7,7 +7,7 @@ import torch
 from torch import nn
 from torchrl.envs import TransformedEnv
 
-from envs.four_rooms import FourRoomsEnv
+from optionrl_envs.four_rooms import FourRoomsEnv
 from optionrl import build_option_agent, make_option_transforms
 from optionrl.modules import PART_NAMES
 from optionrl.objectives import PPOCLoss

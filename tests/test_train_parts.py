@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from torchrl.envs import SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.transforms import Transform
 
-from envs.four_rooms import FourRoomsEnv
+from optionrl_envs.four_rooms import FourRoomsEnv
 from optionrl.train.checkpoint import (
     CheckpointError,
     load_checkpoint,

@@ -24,7 +24,7 @@ STAGES = ["stage=fixed_then_free", "stage.stages.0.max_frames=192"]
 
 
 def tiny_cfg(run_dir, *overrides):
-    with initialize_config_module(config_module="conf", version_base="1.3"):
+    with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
         return compose("train", overrides=["experiment=tiny", f"run_dir={run_dir}", *overrides])
 
 
@@ -116,7 +116,7 @@ def test_unknown_fixed_option_is_a_clear_error(tmp_path):
 
 
 def eval_cfg(*overrides):
-    with initialize_config_module(config_module="conf", version_base="1.3"):
+    with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
         return compose("eval", overrides=list(overrides))
 
 
@@ -130,7 +130,7 @@ def test_eval_writes_metrics_json(tmp_path):
 
 
 def test_eval_on_env_with_other_observation_shape_names_both_shapes(tmp_path):
-    with initialize_config_module(config_module="conf", version_base="1.3"):
+    with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
         train_cfg = compose("train", overrides=[f"run_dir={tmp_path}", *PENDULUM_PPO])
     run(train_cfg)
     ckpt = tmp_path / "checkpoints" / "last.pt"

@@ -1,6 +1,6 @@
 # Four Rooms (Sutton, Precup & Singh 1999) as in Bacon et al. (2017); natively batched.
 factory:
-  _target_: envs.four_rooms.FourRoomsEnv
+  _target_: optionrl_envs.four_rooms.FourRoomsEnv
   batch_size: ${..num_envs}
   max_steps: 1000
   goal_change_every: 1000

@@ -7,7 +7,7 @@ defaults:
   - /domain_randomization@factory.domain_randomization: table_ii
   - _self_
 factory:
-  _target_: envs.tasks.snake_goal.make_snake_goal_env
+  _target_: optionrl_envs.tasks.snake_goal.make_snake_goal_env
   num_envs: ${..num_envs}
   task: # GoalTrackingConfig: reward weights c_v, c_g and failure rules (paper Sec. V-B, VI)
     reward_velocity: 1.0

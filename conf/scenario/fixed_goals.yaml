@@ -1,7 +1,7 @@
 # Success rate, mean time to goal and COM speed per curriculum level on seeded goals
 # (paper Sec. VI: 0.083 m/s in simulation). DR off; long episodes so no task is cut short.
 evaluator:
-  _target_: envs.tasks.evaluation.FixedGoals
+  _target_: optionrl_envs.tasks.evaluation.FixedGoals
   steps: 1200 # control steps per level (60 s at 20 Hz)
   levels: null # null = every level of the checkpoint's curriculum
   seed: 0 # level i uses seed + i

@@ -1,7 +1,7 @@
 # fixed_goals metrics with the physics set exactly at and beyond the Table II bounds, one named
 # variant each (unnamed parameters nominal), to show what domain randomisation buys.
 evaluator:
-  _target_: envs.tasks.evaluation.HeldoutPhysics
+  _target_: optionrl_envs.tasks.evaluation.HeldoutPhysics
   steps: 1200
   levels: null
   seed: 0

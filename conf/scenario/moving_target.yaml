@@ -1,7 +1,7 @@
 # A goal moving slowly along a circle arc ("the policy can also follow the slowly moving target",
 # paper Sec. VI): head-to-target distance over time. DR off.
 evaluator:
-  _target_: envs.tasks.evaluation.MovingTarget
+  _target_: optionrl_envs.tasks.evaluation.MovingTarget
   path: arc # arc | line
   speed: 0.03 # m/s
   start_distance: 0.3 # m ahead of the head at the start

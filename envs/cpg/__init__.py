@@ -1,8 +1,8 @@
 """Matsuoka CPG network of the soft snake (paper Sec. III, eq. (1), Table I)."""
 
-from envs.cpg.decoder import decode_action
-from envs.cpg.network import MatsuokaNetwork, chain_coupling_matrix, eq1_matrix
-from envs.cpg.params import (
+from optionrl_envs.cpg.decoder import decode_action
+from optionrl_envs.cpg.network import MatsuokaNetwork, chain_coupling_matrix, eq1_matrix
+from optionrl_envs.cpg.params import (
     TABLE_I,
     MatsuokaParams,
     oscillation_slacks,

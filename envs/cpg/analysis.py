@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.cpg.network import MatsuokaNetwork, whole_steps
-from envs.cpg.params import MatsuokaParams
+from optionrl_envs.cpg.network import MatsuokaNetwork, whole_steps
+from optionrl_envs.cpg.params import MatsuokaParams
 
 
 def simulate(

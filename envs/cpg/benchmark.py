@@ -1,6 +1,6 @@
 """Benchmark ``MatsuokaNetwork.advance``: microseconds per 50 ms control step.
 
-Run: ``python -m envs.cpg.benchmark [--batch 1 64] [--control-dt 0.05] [--repeats 2000]``.
+Run: ``python -m optionrl_envs.cpg.benchmark [--batch 1 64] [--control-dt 0.05] [--repeats 2000]``.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 
-from envs.cpg.network import MatsuokaNetwork
-from envs.cpg.params import TABLE_I
+from optionrl_envs.cpg.network import MatsuokaNetwork
+from optionrl_envs.cpg.params import TABLE_I
 
 
 def time_advance(batch: int, control_dt: float, repeats: int) -> float:

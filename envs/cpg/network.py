@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from envs.cpg.params import MatsuokaParams
+from optionrl_envs.cpg.params import MatsuokaParams
 
 # Small asymmetric default initial activation of the extensors; breaks the e/f symmetry so that
 # the network leaves the (unstable) symmetric equilibrium and oscillates.

@@ -8,13 +8,13 @@
 - :class:`SnakeEnv`: the batched TorchRL face.
 """
 
-from envs.snake.actuation import CpgDrive, chamber_commands
-from envs.snake.config import SnakeConfig
-from envs.snake.model import SnakeLayout, build_mjcf, build_model
-from envs.snake.simulator import SnakeSim
-from envs.snake.suite import OpenLoopLocomotion, SnakePhysics, load
-from envs.snake.tasks import ForwardLocomotion, SnakeTask
-from envs.snake.torchrl_env import SnakeEnv
+from optionrl_envs.snake.actuation import CpgDrive, chamber_commands
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.model import SnakeLayout, build_mjcf, build_model
+from optionrl_envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.suite import OpenLoopLocomotion, SnakePhysics, load
+from optionrl_envs.snake.tasks import ForwardLocomotion, SnakeTask
+from optionrl_envs.snake.torchrl_env import SnakeEnv
 
 __all__ = [
     "CpgDrive",

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.cpg import MatsuokaNetwork, MatsuokaParams, decode_action
-from envs.snake.config import SnakeConfig
+from optionrl_envs.cpg import MatsuokaNetwork, MatsuokaParams, decode_action
+from optionrl_envs.snake.config import SnakeConfig
 
 
 def chamber_commands(psi: np.ndarray, max_pressure: float | np.ndarray) -> np.ndarray:

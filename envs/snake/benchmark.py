@@ -1,4 +1,4 @@
-"""Env throughput benchmark: ``python -m envs.snake.benchmark [--quick]`` prints one JSON object.
+"""Env throughput benchmark: ``python -m optionrl_envs.snake.benchmark [--quick]`` prints one JSON object.
 
 Keys (control steps per second, one control step = ``config.n_substeps`` physics steps):
 
@@ -24,10 +24,10 @@ import mujoco
 import numpy as np
 import torch
 
-from envs.snake.config import SnakeConfig
-from envs.snake.model import SnakeLayout, build_model
-from envs.snake.suite import load
-from envs.snake.torchrl_env import SnakeEnv
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.model import SnakeLayout, build_model
+from optionrl_envs.snake.suite import load
+from optionrl_envs.snake.torchrl_env import SnakeEnv
 
 
 def raw_bound(config: SnakeConfig, n_steps: int) -> float:

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from envs.snake.config import SnakeConfig
+from optionrl_envs.snake.config import SnakeConfig
 
 GRAVITY = 9.81
 _NO_CONTACT = {"contype": 0, "conaffinity": 0}

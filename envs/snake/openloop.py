@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.simulator import SnakeSim
 
 TonicSchedule = np.ndarray | Callable[[int], np.ndarray]
 

@@ -1,6 +1,6 @@
 """Offscreen render of the soft snake mid-slither.
 
-``MUJOCO_GL=egl python -m envs.snake.render [docs/snake.png]`` (headless machines need an
+``MUJOCO_GL=egl python -m optionrl_envs.snake.render [docs/snake.png]`` (headless machines need an
 offscreen GL backend, ``egl`` or ``osmesa``, chosen before dm_control is imported).
 """
 
@@ -11,10 +11,10 @@ import os
 
 import numpy as np
 
-from envs.snake.config import SnakeConfig
-from envs.snake.openloop import rollout_tonic
-from envs.snake.simulator import SnakeSim
-from envs.snake.suite import SnakePhysics
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.openloop import rollout_tonic
+from optionrl_envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.suite import SnakePhysics
 
 
 def render_snake(

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.snake.model import SnakeLayout
+from optionrl_envs.snake.model import SnakeLayout
 
 # The head's free joint: qpos[0:3] position, qpos[3:7] quaternion (w, x, y, z);
 # qvel[0:3] world-frame linear velocity of the head origin.

@@ -17,11 +17,11 @@ from concurrent.futures import ThreadPoolExecutor
 import mujoco
 import numpy as np
 
-from envs.cpg import MatsuokaParams
-from envs.snake import sensors
-from envs.snake.actuation import CpgDrive, chamber_commands
-from envs.snake.config import SnakeConfig
-from envs.snake.model import SnakeLayout, build_model
+from optionrl_envs.cpg import MatsuokaParams
+from optionrl_envs.snake import sensors
+from optionrl_envs.snake.actuation import CpgDrive, chamber_commands
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.model import SnakeLayout, build_model
 
 LOG = logging.getLogger(__name__)
 

@@ -1,6 +1,6 @@
 """Open-loop speed table (paper Fig. ampfreqvel): head-first speed over tonic amplitude x K_f.
 
-``python -m envs.snake.speed_table [--amplitudes 0.4,0.5,0.8,1.0] [--kfs 0.45,...] [--seconds 12]``
+``python -m optionrl_envs.snake.speed_table [--amplitudes 0.4,0.5,0.8,1.0] [--kfs 0.45,...] [--seconds 12]``
 prints one row per amplitude (m/s along the mean heading, negative = tail first) and the
 Spearman correlation of speed with K_f. All snakes of the table run as one batch.
 """
@@ -12,9 +12,9 @@ import argparse
 import numpy as np
 from scipy.stats import spearmanr
 
-from envs.snake.config import SnakeConfig
-from envs.snake.openloop import forward_and_sideways, rollout_tonic
-from envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.openloop import forward_and_sideways, rollout_tonic
+from optionrl_envs.snake.simulator import SnakeSim
 
 
 def speed_table(

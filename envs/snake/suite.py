@@ -2,7 +2,7 @@
 
 Physics and task are kept apart (dm_control ``suite/swimmer.py`` style): :class:`SnakePhysics`
 is the compiled MJCF model; :class:`OpenLoopLocomotion` drives it through the CPG with a
-batched :class:`~envs.snake.tasks.SnakeTask` (default :class:`ForwardLocomotion`).
+batched :class:`~optionrl_envs.snake.tasks.SnakeTask` (default :class:`ForwardLocomotion`).
 
 Action: one array ``[a_1, ..., a_n, K_f]`` (a unbounded, decoded by paper eq. (decoder);
 K_f in ``[kf_min, kf_max]``).
@@ -18,11 +18,11 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
-from envs.cpg import MatsuokaParams
-from envs.snake.config import SnakeConfig
-from envs.snake.model import build_mjcf
-from envs.snake.simulator import SnakeSim
-from envs.snake.tasks import ForwardLocomotion, SnakeTask
+from optionrl_envs.cpg import MatsuokaParams
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.model import build_mjcf
+from optionrl_envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.tasks import ForwardLocomotion, SnakeTask
 
 
 class SnakePhysics(mujoco.Physics):

@@ -11,13 +11,13 @@ from typing import Protocol
 
 import numpy as np
 
-from envs.snake.config import SnakeConfig
-from envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.simulator import SnakeSim
 
 
 class SnakeTask(Protocol):
-    """Batched task interface used by :class:`~envs.snake.suite.OpenLoopLocomotion` and
-    :class:`~envs.snake.torchrl_env.SnakeEnv`."""
+    """Batched task interface used by :class:`~optionrl_envs.snake.suite.OpenLoopLocomotion` and
+    :class:`~optionrl_envs.snake.torchrl_env.SnakeEnv`."""
 
     def observation_shapes(self, config: SnakeConfig) -> dict[str, tuple[int, ...]]:
         """Per-snake shape of every observation key returned by :meth:`observe`."""

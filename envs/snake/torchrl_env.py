@@ -20,10 +20,10 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from envs.cpg import MatsuokaParams
-from envs.snake.config import SnakeConfig
-from envs.snake.simulator import SnakeSim, as_rows
-from envs.snake.tasks import ForwardLocomotion, SnakeTask
+from optionrl_envs.cpg import MatsuokaParams
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.simulator import SnakeSim, as_rows
+from optionrl_envs.snake.tasks import ForwardLocomotion, SnakeTask
 
 
 class SnakeEnv(EnvBase):

@@ -1,9 +1,9 @@
 """Benchmark of the snake goal env: control-step throughput and an untrained-policy baseline.
 
-    python -m envs.tasks.benchmark                # throughput for B = 1, 4, 8
-    python -m envs.tasks.benchmark --baseline 24576 --curriculum quick --num-envs 8
-    python -m envs.tasks.benchmark --loop snake_ppoc --num-envs 8   # whole training loop vs env
-    python -m envs.tasks.benchmark --steer 2 --levels 0 3 6 --curriculum paper --steps 600
+    python -m optionrl_envs.tasks.benchmark                # throughput for B = 1, 4, 8
+    python -m optionrl_envs.tasks.benchmark --baseline 24576 --curriculum quick --num-envs 8
+    python -m optionrl_envs.tasks.benchmark --loop snake_ppoc --num-envs 8   # whole training loop vs env
+    python -m optionrl_envs.tasks.benchmark --steer 2 --levels 0 3 6 --curriculum paper --steps 600
 
 ``--baseline N`` rolls N frames with uniformly random actions and K_f drawn from {0.5, 0.75, 1.0}
 and prints the curriculum level and task counts reached and the
@@ -30,8 +30,8 @@ import time
 
 import torch
 
-from envs.tasks.evaluation import fixed_level, goal_env
-from envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
+from optionrl_envs.tasks.evaluation import fixed_level, goal_env
+from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
 
 KF_OPTIONS = torch.tensor([0.5, 0.75, 1.0])
 

@@ -8,7 +8,7 @@ nominal model (never cumulative):
   the wheel-ground friction; DESIGN.md §5);
 - wheel friction C_rr -> each wheel hinge's Coulomb friction loss C_rr * N * r_wheel with
   N = M g / n_wheels the static load of the (randomised) total mass M, exactly as
-  :func:`envs.snake.model.build_mjcf` builds it;
+  :func:`optionrl_envs.snake.model.build_mjcf` builds it;
 - rigid-module, head and tail masses -> ``body_mass`` of the module shells, with ``body_inertia``
   scaled by the same ratio (same geometry, uniform density: inertia is proportional to mass);
 - max link pressure lambda -> the chamber actuators' gain. The simulator writes the pressure
@@ -32,8 +32,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from envs.snake.config import TABLE_II, SnakeConfig
-from envs.snake.model import GRAVITY
+from optionrl_envs.snake.config import TABLE_II, SnakeConfig
+from optionrl_envs.snake.model import GRAVITY
 
 #: Table II of the paper: parameter -> (low, high); the physical ranges are the snake config's.
 PAPER_RANGES: dict[str, tuple[float, float]] = {**TABLE_II, "gravity_angle": (-0.001, 0.001)}

@@ -37,10 +37,10 @@ from matplotlib.figure import Figure
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from envs.tasks.curriculum import CurriculumTracker
-from envs.tasks.domain_randomization import PARAMETERS, DomainRandomizationConfig
-from envs.tasks.goal_tracking import TASK_OUTCOMES
-from envs.tasks.snake_goal import EVENT_KEYS, SnakeGoalEnv, SnakeGoalTask
+from optionrl_envs.tasks.curriculum import CurriculumTracker
+from optionrl_envs.tasks.domain_randomization import PARAMETERS, DomainRandomizationConfig
+from optionrl_envs.tasks.goal_tracking import TASK_OUTCOMES
+from optionrl_envs.tasks.snake_goal import EVENT_KEYS, SnakeGoalEnv, SnakeGoalTask
 
 Policy = Callable[[Any], Any]
 #: Window of the evaluation tracker: never filled, so the level never moves.

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.tasks.curriculum import Curriculum, CurriculumTracker, sample_goals
+from optionrl_envs.tasks.curriculum import Curriculum, CurriculumTracker, sample_goals
 
 TASK_OUTCOMES = ("reached", "starved", "missed", "timed_out")
 VELOCITY_TERMS = ("signed", "absolute")

@@ -1,9 +1,9 @@
 """The soft snake's goal-tracking task (paper Sec. II, IV-C, V, VI) on the batched snake core.
 
-:class:`SnakeGoalTask` implements the :class:`~envs.snake.tasks.SnakeTask` hooks with
-:class:`~envs.tasks.goal_tracking.GoalTracking`, so the TorchRL face (:class:`SnakeGoalEnv`,
-:func:`make_snake_goal_env`), the dm_control face (``envs.snake.load(task=...)``) and the
-Gymnasium face (:mod:`envs.tasks.snake_gym`) share one implementation.
+:class:`SnakeGoalTask` implements the :class:`~optionrl_envs.snake.tasks.SnakeTask` hooks with
+:class:`~optionrl_envs.tasks.goal_tracking.GoalTracking`, so the TorchRL face (:class:`SnakeGoalEnv`,
+:func:`make_snake_goal_env`), the dm_control face (``optionrl_envs.snake.load(task=...)``) and the
+Gymnasium face (:mod:`optionrl_envs.tasks.snake_gym`) share one implementation.
 
 Step contract. Both faces call, after every control step, ``reward(sim)`` first, then
 ``done(sim)``, then ``observe(sim)``. The goal task is advanced exactly once per control step,
@@ -38,7 +38,7 @@ the simulator) gets a new goal and is counted in ``task_diverged``; divergences 
 curriculum window (they measure the simulator, not the learner).
 
 Domain randomisation (paper Table II): every reset draws new physical parameters for the reset
-snakes (:mod:`envs.tasks.domain_randomization`). All randomness (goals, parameters) comes from the
+snakes (:mod:`optionrl_envs.tasks.domain_randomization`). All randomness (goals, parameters) comes from the
 task's own seeded generator; the ``rng`` the faces pass (CPG-state noise) is not used here.
 """
 
@@ -53,18 +53,18 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import CatTensors, Compose, StepCounter, TransformedEnv
 
-from envs.snake import sensors
-from envs.snake.config import SnakeConfig
-from envs.snake.simulator import SnakeSim
-from envs.snake.torchrl_env import SnakeEnv
-from envs.tasks.action_transforms import BoundedAction, ConstantAction
-from envs.tasks.curriculum import Curriculum
-from envs.tasks.domain_randomization import (
+from optionrl_envs.snake import sensors
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.torchrl_env import SnakeEnv
+from optionrl_envs.tasks.action_transforms import BoundedAction, ConstantAction
+from optionrl_envs.tasks.curriculum import Curriculum
+from optionrl_envs.tasks.domain_randomization import (
     PARAMETERS,
     DomainRandomizationConfig,
     DomainRandomizer,
 )
-from envs.tasks.goal_tracking import TASK_OUTCOMES, GoalTracking, GoalTrackingConfig
+from optionrl_envs.tasks.goal_tracking import TASK_OUTCOMES, GoalTracking, GoalTrackingConfig
 
 #: Observation keys concatenated into the learner's ``"observation"`` (paper Sec. IV-C).
 POLICY_KEYS = ("goal_state", "curvature", "prev_action")
@@ -226,7 +226,7 @@ class SnakeGoalTask:
 
 
 class SnakeGoalEnv(SnakeEnv):
-    """:class:`~envs.snake.torchrl_env.SnakeEnv` with a :class:`SnakeGoalTask` and the trainer's
+    """:class:`~optionrl_envs.snake.torchrl_env.SnakeEnv` with a :class:`SnakeGoalTask` and the trainer's
     task hooks (``task_state`` / ``load_task_state`` / ``metrics``, see
     ``optionrl.train.task_hooks``); ``set_seed`` also reseeds the task."""
 
@@ -271,7 +271,7 @@ def curriculum_from_config(cfg: Curriculum | Mapping[str, Any]) -> Curriculum:
 
 def load_curriculum(name: str) -> Curriculum:
     """A curriculum table shipped in ``conf/curriculum/<name>.yaml`` (e.g. ``"paper"``)."""
-    path = resources.files("conf") / "curriculum" / f"{name}.yaml"
+    path = resources.files("optionrl.conf") / "curriculum" / f"{name}.yaml"
     if not path.is_file():
         raise ValueError(f"no curriculum table {name!r}: {path} does not exist")
     return curriculum_from_config(OmegaConf.to_container(OmegaConf.create(path.read_text())))

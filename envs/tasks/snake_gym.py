@@ -1,11 +1,11 @@
 """Gymnasium face of the snake goal task: one snake (B = 1), flat observation and action.
 
-``gymnasium.make("optionrl/SoftSnakeGoal-v0")`` (registered by ``import envs.tasks``) builds it
+``gymnasium.make("optionrl/SoftSnakeGoal-v0")`` (registered by ``import optionrl_envs.tasks``) builds it
 with the paper's curriculum and Table II domain randomisation, and a 1000-step time limit.
 
 - Observation ``Box((4 + 2n,))`` float32: ``[rho_g, d rho_g/dt, theta_g, d theta_g/dt,
   kappa_1..kappa_n, u^e_1..u^e_n of the previous action]`` (paper Sec. IV-C; see
-  :mod:`envs.tasks.snake_goal`).
+  :mod:`optionrl_envs.tasks.snake_goal`).
 - Action ``Box((n + 1,))``: ``[a_1..a_n, K_f]`` with a in ``[-action_bound, action_bound]`` and
   K_f in ``[kf_min, kf_max]`` (values outside are clipped).
 - ``terminated`` only when the simulation diverged (the snake was reset, reward 0); goal tasks
@@ -21,12 +21,12 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from envs.snake.config import SnakeConfig
-from envs.snake.simulator import SnakeSim
-from envs.tasks.curriculum import Curriculum
-from envs.tasks.domain_randomization import DomainRandomizationConfig
-from envs.tasks.goal_tracking import GoalTrackingConfig
-from envs.tasks.snake_goal import (
+from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.simulator import SnakeSim
+from optionrl_envs.tasks.curriculum import Curriculum
+from optionrl_envs.tasks.domain_randomization import DomainRandomizationConfig
+from optionrl_envs.tasks.goal_tracking import GoalTrackingConfig
+from optionrl_envs.tasks.snake_goal import (
     EVENT_KEYS,
     POLICY_KEYS,
     SnakeGoalTask,

@@ -81,7 +81,7 @@ def run_eval(cfg: DictConfig) -> dict[str, float]:
     return metrics
 
 
-@hydra.main(config_path="pkg://conf", config_name="eval", version_base="1.3")
+@hydra.main(config_path="pkg://optionrl.conf", config_name="eval", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     print(json.dumps(run_eval(cfg), indent=2))
 

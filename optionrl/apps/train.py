@@ -41,7 +41,7 @@ def seed_everything(seed: int) -> None:
 
 def compose_config(overrides: list[str], config_name: str = "train") -> DictConfig:
     """The app's config with command-line style ``overrides``, for scripts and notebooks."""
-    with initialize_config_module(config_module="conf", version_base="1.3"):
+    with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
         return compose(config_name, overrides=overrides)
 
 
@@ -80,7 +80,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
                 e.close()
 
 
-@hydra.main(config_path="pkg://conf", config_name="train", version_base="1.3")
+@hydra.main(config_path="pkg://optionrl.conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the last episode return (for sweepers that optimise it)."""
     metrics = run(cfg)
