@@ -15,6 +15,10 @@ one goal cell. Dynamics follow the option-critic paper's benchmark:
   episodes (counted over the whole batch), moves to a uniformly drawn cell of ``goal_room``
   (the lower-right room in Bacon et al.), so the agent has to re-learn.
 
+Actions are integers in 0..3 (anything else is an error, never truncated). A walker whose episode
+ended must be reset (``_reset`` mask, as TorchRL collectors and ``step_and_maybe_reset`` do)
+before it steps again; stepping it, or stepping before the first reset, is an error.
+
 Task state (goal cell, finished-episode count, RNG) is exposed through ``task_state()`` /
 ``load_task_state()`` and scalar task metrics through ``metrics()``: the generic task hooks that the
 optionrl trainer checkpoints and logs (``optionrl.train.task_hooks``).
@@ -28,6 +32,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
+
+from optionrl_envs.checks import check_int
 
 LAYOUT = """\
 wwwwwwwwwwwww
@@ -97,10 +103,10 @@ class FourRoomsEnv(EnvBase):
         seed: int | None = None,
         device: str | torch.device = "cpu",
     ) -> None:
-        if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-        if max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        batch_size = check_int(
+            "batch_size", batch_size, 1, "give the number of walkers (env.num_envs in the configs)"
+        )
+        max_steps = check_int("max_steps", max_steps, 1, "give the episode's step limit")
         if not 0.0 <= slip <= 1.0:
             raise ValueError(f"slip must be a probability in [0, 1], got {slip}")
         if goal_change_every is not None and goal_change_every < 1:
@@ -124,6 +130,9 @@ class FourRoomsEnv(EnvBase):
         self.rng.manual_seed(0 if seed is None else seed)
         self._cell = torch.zeros(batch_size, dtype=torch.int64, device=self.device)
         self._steps = torch.zeros(batch_size, dtype=torch.int64, device=self.device)
+        # walkers that must be reset before their next step: all before the first reset, then
+        # those whose episode ended at the last step
+        self._needs_reset = torch.ones(batch_size, dtype=torch.bool, device=self.device)
         self._make_specs()
 
     def _make_specs(self) -> None:
@@ -183,6 +192,7 @@ class FourRoomsEnv(EnvBase):
             self._cell = self._cell.clone()
             self._cell[mask] = self._random_start(n)
             self._steps = torch.where(mask, 0, self._steps)
+            self._needs_reset = self._needs_reset & ~mask
         done = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
         return TensorDict(
             {
@@ -196,10 +206,36 @@ class FourRoomsEnv(EnvBase):
             device=self.device,
         )
 
+    def _actions(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The (B,) int64 actions: one integer in 0..3 per walker (integral floats pass)."""
+        action = tensordict.get("action")
+        if action.numel() != self.batch_size[0]:
+            raise ValueError(
+                f"action must hold one index in 0..3 per walker, shape {tuple(self.batch_size)}, "
+                f"got shape {tuple(action.shape)}; pass categorical indices, not one-hot vectors"
+            )
+        action = action.reshape(self.batch_size)
+        integral = not action.is_floating_point() or bool((action == action.round()).all())
+        if not integral or ((action < 0) | (action > 3)).any():
+            raise ValueError(
+                f"action must be an integer in 0..3 (up, down, left, right), got "
+                f"{action.tolist()}; pass int64 action indices from the action spec"
+            )
+        return action.to(torch.int64)
+
+    def _check_not_done(self) -> None:
+        """A walker whose episode ended must be reset before it steps again."""
+        if self._needs_reset.any():
+            walkers = self._needs_reset.nonzero().flatten().tolist()
+            raise ValueError(
+                f"walkers {walkers} must be reset before they step, got a step of walkers whose "
+                "episode ended (or that were never reset); call env.reset(td) with td['_reset'] "
+                "marking them, or step with env.step_and_maybe_reset / a collector, which do it"
+            )
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action").reshape(self.batch_size).to(torch.int64)
-        if ((action < 0) | (action > 3)).any():
-            raise ValueError(f"Four Rooms actions must be in 0..3, got {action.tolist()}")
+        action = self._actions(tensordict)
+        self._check_not_done()
         n = self.batch_size[0]
         slipped = torch.rand(n, generator=self.rng, device=self.device) < self.slip
         # A slip picks one of the three *other* actions uniformly.
@@ -209,7 +245,8 @@ class FourRoomsEnv(EnvBase):
         self._steps = self._steps + 1
         terminated = self._cell == self.goal
         truncated = (self._steps >= self.max_steps) & ~terminated
-        self._count_episodes(int((terminated | truncated).sum()))
+        self._needs_reset = terminated | truncated
+        self._count_episodes(int(self._needs_reset.sum()))
         return TensorDict(
             {
                 "observation": self._observe(self._cell),

@@ -3,7 +3,8 @@
 Paper Sec. IV-B: 2500 uniform samples of (u, K_f) in [0.4, 0.8] x [0.45, 1.05], all tonic inputs
 u_i^q equal to u in one sample. Here the samples are the cell centres of a 50 x 50 grid over that
 region (uniform coverage; the curve at u = 0.5 is a grid row). Every sample is one snake of a
-batched :class:`optionrl_envs.snake.SnakeSim` started straight at the origin heading +x; after a transient
+batched :class:`optionrl_envs.snake.SnakeSim` started straight at the origin heading +x; after a
+transient
 the velocity is the centre-of-mass displacement along the initial heading (+x) over a whole
 number of CPG periods divided by that time (:func:`_common.whole_period_velocity`).
 

@@ -9,8 +9,9 @@ where, measured on the head at t = T: v_d is the velocity along the initial head
 theta_d the heading deviation from the initial heading and s_d the distance travelled along the
 initial heading line (all instantaneous, as the paper states). CMA-ES (``cma``) searches the
 logarithms of the parameters inside box bounds. Candidates violating the oscillation conditions
-(``optionrl_envs.cpg.oscillation_slacks``) are not simulated: they get a penalty cost above every feasible
-cost, growing with the size of the violation. Rollouts that diverge are penalised the same way.
+(``optionrl_envs.cpg.oscillation_slacks``) are not simulated: they get a penalty cost above every
+feasible cost, growing with the size of the violation. Rollouts that diverge are penalised the
+same way.
 
 Outputs in ``--out`` (default ``outputs/tune_cpg``): ``metrics.json`` (best parameters, their
 fitness next to Table I's fitness under the same rollout, per-generation history) and
@@ -76,7 +77,8 @@ def locomotion_fitness(
 
 
 class SnakeFitness:
-    """Open-loop rollouts of the MuJoCo snake (``optionrl_envs.snake.SnakeSim``), tonic inputs 1, K_f = 1.
+    """Open-loop rollouts of the MuJoCo snake (``optionrl_envs.snake.SnakeSim``), tonic inputs 1,
+    K_f = 1.
 
     A ``SnakeSim`` drives all its snakes with one ``MatsuokaParams``, so each candidate runs in
     its own single-snake simulator; the MuJoCo model is built once and shared.

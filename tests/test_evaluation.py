@@ -1,5 +1,5 @@
-"""optionrl_envs.tasks.evaluation: task bookkeeping by hand, target paths, held level and physics, and the
-three scenarios on a tiny trained checkpoint (paper Sec. VI)."""
+"""optionrl_envs.tasks.evaluation: task bookkeeping by hand, target paths, held level and
+physics, and the three scenarios on a tiny trained checkpoint (paper Sec. VI)."""
 
 import json
 import math
@@ -10,6 +10,7 @@ import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+from optionrl.apps.train import compose_config, run
 from optionrl_envs.snake import SnakeConfig
 from optionrl_envs.snake.torchrl_env import SnakeEnv
 from optionrl_envs.tasks.evaluation import (
@@ -27,7 +28,6 @@ from optionrl_envs.tasks.evaluation import (
 )
 from optionrl_envs.tasks.goal_tracking import TASK_OUTCOMES
 from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
-from optionrl.apps.train import compose_config, run
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = [

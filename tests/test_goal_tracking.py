@@ -3,8 +3,18 @@
 import numpy as np
 import pytest
 
-from optionrl_envs.tasks.curriculum import Curriculum, CurriculumLevel, CurriculumTracker, sample_goals
-from optionrl_envs.tasks.goal_tracking import GoalTracking, GoalTrackingConfig, goal_reward, wrap_angle
+from optionrl_envs.tasks.curriculum import (
+    Curriculum,
+    CurriculumLevel,
+    CurriculumTracker,
+    sample_goals,
+)
+from optionrl_envs.tasks.goal_tracking import (
+    GoalTracking,
+    GoalTrackingConfig,
+    goal_reward,
+    wrap_angle,
+)
 
 
 def _levels():

@@ -17,7 +17,12 @@ import pytest
 from scipy.stats import spearmanr
 
 from optionrl_envs.snake import SnakeConfig, SnakeSim, build_model
-from optionrl_envs.snake.openloop import forward_and_sideways, heading_change, mean_velocity, rollout_tonic
+from optionrl_envs.snake.openloop import (
+    forward_and_sideways,
+    heading_change,
+    mean_velocity,
+    rollout_tonic,
+)
 from optionrl_envs.snake.speed_table import speed_table
 
 CFG = SnakeConfig()

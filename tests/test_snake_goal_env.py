@@ -11,12 +11,12 @@ from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import optionrl_envs.tasks
-from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
 from optionrl.apps.train import run
 from optionrl.train.algorithms import check_policy_on_env
 from optionrl.train.checkpoint import load_checkpoint, save_checkpoint
 from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
+from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
 
 QUICK = load_curriculum("quick")
 

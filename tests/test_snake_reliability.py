@@ -16,9 +16,9 @@ import time
 import numpy as np
 import torch
 
-from optionrl_envs.snake.simulator import SnakeSim
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+from optionrl_envs.snake.simulator import SnakeSim
 
 # 8 iterations of 64 frames on 2 snakes; stage 1 (K_f fixed at 1.0, beta = 0) hands over to
 # stage 2 at 256 frames; a 2-task success window with near goals moves the curriculum level.

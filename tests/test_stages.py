@@ -7,11 +7,11 @@ import torch
 from torch import nn
 from torchrl.envs import TransformedEnv
 
-from optionrl_envs.four_rooms import FourRoomsEnv
 from optionrl import build_option_agent, make_option_transforms
 from optionrl.modules import PART_NAMES
 from optionrl.objectives import PPOCLoss
 from optionrl.stages import AGENT_PARTS, PlateauSpec, PlateauTracker, Stage, StageSchedule
+from optionrl_envs.four_rooms import FourRoomsEnv
 
 
 def test_plateau_hand_made_series():

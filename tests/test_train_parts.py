@@ -9,7 +9,6 @@ from tensordict import TensorDict
 from torchrl.envs import SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.transforms import Transform
 
-from optionrl_envs.four_rooms import FourRoomsEnv
 from optionrl.train.checkpoint import (
     CheckpointError,
     load_checkpoint,
@@ -19,6 +18,7 @@ from optionrl.train.checkpoint import (
 )
 from optionrl.train.diagnostics import episode_stats, option_stats
 from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
+from optionrl_envs.four_rooms import FourRoomsEnv
 
 
 # ---------------------------------------------------------------- checkpoints

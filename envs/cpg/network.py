@@ -12,6 +12,13 @@ from optionrl_envs.cpg.params import MatsuokaParams
 # the network leaves the (unstable) symmetric equilibrium and oscillates.
 _DEFAULT_X_EXTENSOR = 0.1
 
+#: RK4's stability limit on the negative real axis: ``|R(-r)| <= 1`` for ``0 <= r <= 2.785``.
+RK4_REAL_LIMIT = 2.785
+#: Safety factor of :func:`min_stable_kf` on that limit.
+STABILITY_MARGIN = 2.0
+#: ``|state|`` beyond which a CPG state has blown up (:meth:`MatsuokaNetwork.diverged`).
+RUNAWAY_STATE = 1e6
+
 
 def whole_steps(duration: float, step: float) -> int:
     """``duration / step`` as a positive int; ValueError if it is not a whole number."""
@@ -22,6 +29,25 @@ def whole_steps(duration: float, step: float) -> int:
             "choose a control interval that is a whole number of CPG steps."
         )
     return steps
+
+
+def min_stable_kf(params: MatsuokaParams, dt: float) -> float:
+    """Smallest K_f for which RK4 steps of ``dt`` integrate eq. (1) stably:
+    ``STABILITY_MARGIN * dt / (RK4_REAL_LIMIT * min(tau_r, tau_a))``.
+
+    Derivation. K_f multiplies both time constants of eq. (1), so the fastest linear decay of the
+    network is ``dx/dt = -x / (K_f tau_min)``, ``tau_min = min(tau_r, tau_a)`` (e.g. the x rows
+    while no neuron fires). One classical RK4 step of ``dt`` multiplies such an x by
+    ``R(-r) = 1 - r + r^2/2 - r^3/6 + r^4/24`` with ``r = dt / (K_f tau_min)``, and
+    ``|R(-r)| <= 1`` exactly for ``r <= 2.785`` (:data:`RK4_REAL_LIMIT`): stability needs
+    ``K_f >= dt / (2.785 tau_min)``. Firing neurons couple x and y through the inhibition
+    weights, which moves eigenvalues off the real axis and beyond ``1 / tau_min``; the factor
+    :data:`STABILITY_MARGIN` = 2 covers that. Measured: Table I blows up at ``r ~ 2.1``; of 400
+    random parameter sets from the CMA-ES box of ``examples/tune_cpg.py``, some blew up at 1.5
+    times the unmargined limit, none at 1.75 or 2. Table I at dt = 5 ms needs K_f >= 0.0124
+    (the snake's ``kf_min`` is 0.45). This bounds stability, not accuracy.
+    """
+    return STABILITY_MARGIN * dt / (RK4_REAL_LIMIT * min(params.tau_r, params.tau_a))
 
 
 def chain_coupling_matrix(params: MatsuokaParams) -> np.ndarray:
@@ -78,7 +104,8 @@ class MatsuokaNetwork:
     eq. (kf_property) states).
 
     ``state`` has shape (B, 4, n) with rows x^e, x^f, y^e, y^f. Tonic inputs are (B, 2n) ordered
-    as paper eq. (bvec): ``[u_1^e, u_1^f, u_2^e, u_2^f, ...]``; K_f is (B,) or a scalar.
+    as paper eq. (bvec): ``[u_1^e, u_1^f, u_2^e, u_2^f, ...]``; K_f is (B,) or a scalar, at least
+    ``min_stable_kf`` (:func:`min_stable_kf` of ``params`` and ``dt``).
     """
 
     def __init__(self, params: MatsuokaParams, batch_size: int, dt: float = 0.005) -> None:
@@ -94,6 +121,7 @@ class MatsuokaNetwork:
         self.batch_size = int(batch_size)
         self.dt = float(dt)
         self.n = params.n_oscillators
+        self.min_stable_kf = min_stable_kf(params, self.dt)
         self._m = eq1_matrix(params)
         self._scaled: tuple[float, np.ndarray, np.ndarray] | None = None
         self.state = np.zeros((self.batch_size, 4, self.n))
@@ -177,7 +205,7 @@ class MatsuokaNetwork:
         ``g_4 = (h/2) f(s + g_3)``: ``s <- s + (g_1 + 2 g_2 + g_3 + g_4) / 3``.
         """
         n_steps = self.steps_for(duration)
-        kf_rows = self._check_kf(kf, self.batch_size)
+        kf_rows = self._check_stable(self._check_kf(kf, self.batch_size))
         n = self.n
         buf = self._augmented(self.state, self._check_tonic(tonic, self.batch_size))
         kf0 = float(kf_rows[0])
@@ -212,6 +240,16 @@ class MatsuokaNetwork:
         self.state = s.T.reshape(self.batch_size, 4, n).copy()
         return self.output()
 
+    def diverged(self) -> np.ndarray:
+        """(B,) mask of rows whose state is non-finite or beyond :data:`RUNAWAY_STATE`.
+
+        An exact trajectory stays within about ``(1 + a + b + w_tail_to_head + w_head_to_tail)``
+        times the largest tonic input or initial state (every term of eq. (1) is bounded by
+        them; 23 for Table I with decoded inputs <= 1), so only a blown-up integration gets
+        near 1e6.
+        """
+        return ~np.all(np.abs(self.state) <= RUNAWAY_STATE, axis=(1, 2))
+
     def output(self) -> np.ndarray:
         """psi = A (z^e - z^f) clipped to [-1, 1] (eq. (1), DESIGN.md §4), shape (B, n)."""
         return np.clip(self.raw_output(), -1.0, 1.0)
@@ -239,6 +277,15 @@ class MatsuokaNetwork:
                 f"min {u.min()}; map actions through decode_action first."
             )
         return np.concatenate((u[:, 0::2], u[:, 1::2]), axis=1)
+
+    def _check_stable(self, kf: np.ndarray) -> np.ndarray:
+        """``kf`` unchanged if every entry is >= ``min_stable_kf`` (to float32 rounding)."""
+        if np.any(kf < self.min_stable_kf * (1.0 - 1e-6)):
+            raise ValueError(
+                f"kf must be >= {self.min_stable_kf:.4g} for a stable RK4 step of dt={self.dt} s "
+                f"(min_stable_kf), got {kf}; raise K_f or build the network with a smaller dt."
+            )
+        return kf
 
     @staticmethod
     def _check_kf(kf: np.ndarray | float, batch: int) -> np.ndarray:

@@ -9,8 +9,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from optionrl_envs.cpg import MatsuokaNetwork, MatsuokaParams, decode_action
+from optionrl_envs.checks import check_number
+from optionrl_envs.cpg import MatsuokaNetwork, MatsuokaParams, decode_action, min_stable_kf
 from optionrl_envs.snake.config import SnakeConfig
+
+#: Default bound of the CPG action a on every env face (TorchRL, dm_control, Gymnasium): each
+#: declares a in ``[-bound, bound]`` and clips a into it. 3 gives tonic inputs u^e = sigmoid(a)
+#: in [0.05, 0.95] (paper eq. (decoder)); beyond it the sigmoid saturates. The shared core
+#: (:class:`CpgDrive`, ``SnakeSim``) takes any finite a.
+ACTION_BOUND = 3.0
+
+
+def check_action_bound(action_bound: float) -> float:
+    """``action_bound`` as a float if it is finite and > 0; else ValueError."""
+    return check_number(
+        "action_bound",
+        action_bound,
+        "give the bound of the CPG action a, e.g. 3.0 (tonic inputs in [0.05, 0.95])",
+        0.0,
+        low_open=True,
+    )
 
 
 def chamber_commands(psi: np.ndarray, max_pressure: float | np.ndarray) -> np.ndarray:
@@ -28,22 +46,43 @@ def chamber_commands(psi: np.ndarray, max_pressure: float | np.ndarray) -> np.nd
     return out
 
 
+def snake_cpg_params(config: SnakeConfig, params: MatsuokaParams | None = None) -> MatsuokaParams:
+    """The CPG of a snake: ``params`` (default Table I with ``config.n_links`` oscillators),
+    checked against the snake: one oscillator per link, and ``config.kf_min`` at least
+    :func:`~optionrl_envs.cpg.network.min_stable_kf` (RK4 stability at ``config.cpg_dt``).
+
+    Every K_f an action or an option can send is >= ``kf_min`` (:meth:`CpgDrive.advance`
+    refuses smaller ones), so a valid ``kf_min`` keeps every step stable.
+    """
+    params = params or MatsuokaParams(n_oscillators=config.n_links)
+    if params.n_oscillators != config.n_links:
+        raise ValueError(
+            f"CPG has {params.n_oscillators} oscillators but the snake has "
+            f"{config.n_links} links; build MatsuokaParams(n_oscillators={config.n_links})."
+        )
+    limit = min_stable_kf(params, config.cpg_dt)
+    if config.kf_min < limit:
+        raise ValueError(
+            f"kf_min must be >= {limit:.4g}, the smallest K_f whose RK4 step cpg_dt="
+            f"{config.cpg_dt} s is stable for this CPG (min(tau_r, tau_a) = "
+            f"{min(params.tau_r, params.tau_a)} s), got {config.kf_min}; raise kf_min or lower "
+            "cpg_dt."
+        )
+    return params
+
+
 class CpgDrive:
     """Batched CPG actuation for B snakes: (action (B, n), K_f (B,)) -> pressure commands (B, 2n).
 
-    ``kf`` is checked against ``[config.kf_min, config.kf_max]``; the CPG is integrated with
-    ``config.cpg_dt`` steps over ``config.control_timestep`` and its final psi is held (zero-order
-    hold) as the pressure command during the next control interval.
+    ``kf`` is checked against ``[config.kf_min, config.kf_max]``; the CPG
+    (:func:`snake_cpg_params`) is integrated with ``config.cpg_dt`` steps over
+    ``config.control_timestep`` and its final psi is held (zero-order hold) as the pressure
+    command during the next control interval.
     """
 
     def __init__(self, config: SnakeConfig, batch_size: int, params: MatsuokaParams | None = None):
         self.config = config
-        self.params = params or MatsuokaParams(n_oscillators=config.n_links)
-        if self.params.n_oscillators != config.n_links:
-            raise ValueError(
-                f"CPG has {self.params.n_oscillators} oscillators but the snake has "
-                f"{config.n_links} links; build MatsuokaParams(n_oscillators={config.n_links})."
-            )
+        self.params = snake_cpg_params(config, params)
         self.network = MatsuokaNetwork(self.params, batch_size=batch_size, dt=config.cpg_dt)
         self.psi = np.zeros((batch_size, config.n_links))
         # tonic inputs (B, 2n) of the last control step; neutral u^e = u^f = 0.5 after a reset

@@ -1,4 +1,5 @@
-"""Env throughput benchmark: ``python -m optionrl_envs.snake.benchmark [--quick]`` prints one JSON object.
+"""Env throughput benchmark: ``python -m optionrl_envs.snake.benchmark [--quick]`` prints one
+JSON object.
 
 Keys (control steps per second, one control step = ``config.n_substeps`` physics steps):
 

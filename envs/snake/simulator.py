@@ -77,7 +77,10 @@ class SnakeSim:
             raise ValueError(f"n_threads must be an int >= 1, got {n_threads!r}.")
         if models is None:
             if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
-                raise ValueError(f"batch_size must be an int >= 1, got {batch_size!r}.")
+                raise ValueError(
+                    f"batch_size must be an int >= 1, got {batch_size!r}; give the number of "
+                    "snakes (num_envs of the goal env)."
+                )
             base = build_model(config)
             models = [base] + [copy.deepcopy(base) for _ in range(batch_size - 1)]
         self.models = list(models)
@@ -156,10 +159,12 @@ class SnakeSim:
             mujoco.mj_step(models[i], datas[i], nstep)
 
     def end_step(self) -> np.ndarray:
-        """Refresh the state arrays; detect diverged snakes (NaN/Inf state or a MuJoCo
-        instability warning), log and reset them; return the (B,) diverged mask."""
+        """Refresh the state arrays; detect diverged snakes (NaN/Inf qpos, qvel or act, a MuJoCo
+        instability warning, or a non-finite or runaway CPG state,
+        :meth:`~optionrl_envs.cpg.MatsuokaNetwork.diverged`), log and reset them; return the
+        (B,) diverged mask."""
         self._refresh(None)
-        bad = ~(
+        bad = self.drive.network.diverged() | ~(
             np.isfinite(self.qpos).all(axis=1)
             & np.isfinite(self.qvel).all(axis=1)
             & np.isfinite(self.act).all(axis=1)

@@ -1,8 +1,8 @@
 """Open-loop speed table (paper Fig. ampfreqvel): head-first speed over tonic amplitude x K_f.
 
-``python -m optionrl_envs.snake.speed_table [--amplitudes 0.4,0.5,0.8,1.0] [--kfs 0.45,...] [--seconds 12]``
-prints one row per amplitude (m/s along the mean heading, negative = tail first) and the
-Spearman correlation of speed with K_f. All snakes of the table run as one batch.
+``python -m optionrl_envs.snake.speed_table [--amplitudes 0.4,0.5,0.8,1.0] [--kfs 0.45,...]
+[--seconds 12]`` prints one row per amplitude (m/s along the mean heading, negative = tail
+first) and the Spearman correlation of speed with K_f. All snakes of the table run as one batch.
 """
 
 from __future__ import annotations

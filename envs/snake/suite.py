@@ -4,8 +4,9 @@ Physics and task are kept apart (dm_control ``suite/swimmer.py`` style): :class:
 is the compiled MJCF model; :class:`OpenLoopLocomotion` drives it through the CPG with a
 batched :class:`~optionrl_envs.snake.tasks.SnakeTask` (default :class:`ForwardLocomotion`).
 
-Action: one array ``[a_1, ..., a_n, K_f]`` (a unbounded, decoded by paper eq. (decoder);
-K_f in ``[kf_min, kf_max]``).
+Action: one array ``[a_1, ..., a_n, K_f]`` with a in ``[-action_bound, action_bound]`` (default
+:data:`~optionrl_envs.snake.actuation.ACTION_BOUND` = 3; values outside are clipped; decoded by
+paper eq. (decoder)) and K_f in ``[kf_min, kf_max]`` (values outside are an error).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from dm_control.suite import base
 from dm_env import specs
 
 from optionrl_envs.cpg import MatsuokaParams
+from optionrl_envs.snake.actuation import ACTION_BOUND, check_action_bound, snake_cpg_params
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.model import build_mjcf
 from optionrl_envs.snake.simulator import SnakeSim
@@ -40,7 +42,8 @@ class SnakePhysics(mujoco.Physics):
 
 
 class OpenLoopLocomotion(base.Task):
-    """CPG-driven snake task with B = 1 on the shared core (:class:`SnakeSim`)."""
+    """CPG-driven snake task with B = 1 on the shared core (:class:`SnakeSim`); the CPG action a
+    is declared and clipped to ``[-action_bound, action_bound]``."""
 
     def __init__(
         self,
@@ -49,11 +52,13 @@ class OpenLoopLocomotion(base.Task):
         cpg_params: MatsuokaParams | None = None,
         randomize_cpg: bool = False,
         random: np.random.RandomState | int | None = None,
+        action_bound: float = ACTION_BOUND,
     ) -> None:
         super().__init__(random=random)
+        self.action_bound = check_action_bound(action_bound)
         self.config = config
         self.task = task if task is not None else ForwardLocomotion()
-        self.cpg_params = cpg_params
+        self.cpg_params = snake_cpg_params(config, cpg_params)
         self.randomize_cpg = randomize_cpg
         self.sim: SnakeSim | None = None
         self.diverged = False
@@ -82,12 +87,12 @@ class OpenLoopLocomotion(base.Task):
         )
 
     def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
-        n = self.config.n_links
+        n, bound = self.config.n_links, self.action_bound
         return specs.BoundedArray(
             shape=(n + 1,),
             dtype=np.float64,
-            minimum=[-np.inf] * n + [self.config.kf_min],
-            maximum=[np.inf] * n + [self.config.kf_max],
+            minimum=[-bound] * n + [self.config.kf_min],
+            maximum=[bound] * n + [self.config.kf_max],
             name="action_and_kf",
         )
 
@@ -98,7 +103,8 @@ class OpenLoopLocomotion(base.Task):
             raise ValueError(
                 f"action must have shape ({n + 1},) = [a_1..a_{n}, K_f], got {action.shape}."
             )
-        self.sim.begin_step(action[None, :n], action[n:])
+        a = np.clip(action[None, :n], -self.action_bound, self.action_bound)
+        self.sim.begin_step(a, action[n:])
 
     def after_step(self, physics: SnakePhysics) -> None:
         diverged = self.sim.end_step()
@@ -125,11 +131,12 @@ def load(
     cpg_params: MatsuokaParams | None = None,
     randomize_cpg: bool = False,
     random: np.random.RandomState | int | None = None,
+    action_bound: float = ACTION_BOUND,
 ) -> control.Environment:
     """dm_control environment of the soft snake (control step ``config.control_timestep``)."""
     config = config or SnakeConfig()
+    loco = OpenLoopLocomotion(config, task, cpg_params, randomize_cpg, random, action_bound)
     physics = SnakePhysics.from_config(config)
-    loco = OpenLoopLocomotion(config, task, cpg_params, randomize_cpg, random)
     return control.Environment(
         physics, loco, time_limit=time_limit, control_timestep=config.control_timestep
     )

@@ -1,12 +1,13 @@
 """TorchRL face of the soft snake: ``SnakeEnv(EnvBase)`` stepping B snakes on the shared core.
 
-Action (Composite): ``"action"`` (B, n) unbounded CPG action a (decoded by paper eq. (decoder):
-u^e = sigmoid(a), u^f = 1 - u^e) and ``"kf"`` (B,) the frequency ratio K_f in
-``[kf_min, kf_max]``. Observations (float32): the task's keys (default the simulator sensors:
-head position/velocity, heading, curvatures kappa, CPG outputs psi, chamber pressures) and
-``"diverged"`` (B, 1) bool. A snake whose simulation diverges gets ``diverged = done =
-terminated = True``, reward 0, is reset immediately (its observation is the fresh state, never
-NaN) and a warning is logged.
+Action (Composite): ``"action"`` (B, n) the CPG action a in ``[-action_bound, action_bound]``
+(default :data:`~optionrl_envs.snake.actuation.ACTION_BOUND` = 3; values outside are clipped;
+decoded by paper eq. (decoder): u^e = sigmoid(a), u^f = 1 - u^e) and ``"kf"`` (B,) the frequency
+ratio K_f in ``[kf_min, kf_max]`` (values outside are an error). Observations (float32): the
+task's keys (default the simulator sensors: head position/velocity, heading, curvatures kappa,
+CPG outputs psi, chamber pressures) and ``"diverged"`` (B, 1) bool. A snake whose simulation
+diverges (:meth:`SnakeSim.end_step`) gets ``diverged = done = terminated = True``, reward 0, is
+reset immediately (its observation is the fresh state, never NaN) and a warning is logged.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from optionrl_envs.cpg import MatsuokaParams
+from optionrl_envs.snake.actuation import ACTION_BOUND, check_action_bound
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.simulator import SnakeSim, as_rows
 from optionrl_envs.snake.tasks import ForwardLocomotion, SnakeTask
@@ -38,6 +40,8 @@ class SnakeEnv(EnvBase):
         models: optional per-snake ``MjModel`` list (e.g. domain randomisation); overrides
             ``batch_size``.
         n_threads: threads stepping the batch's physics (see :class:`SnakeSim`).
+        action_bound: the CPG action a is declared and clipped to ``[-action_bound,
+            action_bound]``.
         device: torch device of the output tensors.
     """
 
@@ -50,8 +54,10 @@ class SnakeEnv(EnvBase):
         randomize_cpg: bool = False,
         models: Sequence[mujoco.MjModel] | None = None,
         n_threads: int = 1,
+        action_bound: float = ACTION_BOUND,
         device: torch.device | str = "cpu",
     ) -> None:
+        self.action_bound = check_action_bound(action_bound)
         config = config or SnakeConfig()
         sim = SnakeSim(
             config, batch_size, models=models, cpg_params=cpg_params, n_threads=n_threads
@@ -73,7 +79,13 @@ class SnakeEnv(EnvBase):
         obs["diverged"] = Categorical(2, shape=(b, 1), dtype=torch.bool, device=self.device)
         self.observation_spec = Composite(obs, shape=(b,), device=self.device)
         self.action_spec = Composite(
-            action=Unbounded(shape=(b, n), dtype=torch.float32, device=self.device),
+            action=Bounded(
+                low=-self.action_bound,
+                high=self.action_bound,
+                shape=(b, n),
+                dtype=torch.float32,
+                device=self.device,
+            ),
             kf=Bounded(
                 low=self.config.kf_min,
                 high=self.config.kf_max,
@@ -119,9 +131,28 @@ class SnakeEnv(EnvBase):
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def _actions(self, tensordict: TensorDictBase) -> tuple[np.ndarray, np.ndarray]:
+        """``(a clipped to the action bound, K_f)`` from the action entries; ValueError naming a
+        missing entry."""
+        if tensordict.get("kf", None) is None:
+            raise ValueError(
+                "kf must be in the action tensordict (K_f of every snake), got no 'kf' entry; "
+                "this env takes K_f as an action (built for options: each option writes its K_f "
+                f"to 'kf'), so write K_f in [{self.config.kf_min}, {self.config.kf_max}] to "
+                "'kf', or build the goal env with make_snake_goal_env(..., fixed_kf=<value>) to "
+                "hold K_f fixed without a kf action."
+            )
+        if tensordict.get("action", None) is None:
+            raise ValueError(
+                "action must be in the action tensordict (the CPG action a), got no 'action' "
+                f"entry; write a of shape ({self.sim.batch_size}, {self.config.n_links})."
+            )
         action = tensordict.get("action").detach().cpu().numpy()
-        kf = tensordict.get("kf").detach().cpu().numpy()
+        bound = self.action_bound
+        return np.clip(action, -bound, bound), tensordict.get("kf").detach().cpu().numpy()
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action, kf = self._actions(tensordict)
         diverged = self.sim.step(action, kf)
         if diverged.any():
             self.task.reset(self.sim, np.flatnonzero(diverged), self._rng_or_none())

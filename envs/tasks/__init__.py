@@ -9,4 +9,8 @@ from gymnasium.envs.registration import register, registry
 GYM_ID = "optionrl/SoftSnakeGoal-v0"
 
 if GYM_ID not in registry:
-    register(id=GYM_ID, entry_point="optionrl_envs.tasks.snake_gym:SoftSnakeGoalEnv", max_episode_steps=1000)
+    register(
+        id=GYM_ID,
+        entry_point="optionrl_envs.tasks.snake_gym:SoftSnakeGoalEnv",
+        max_episode_steps=1000,
+    )

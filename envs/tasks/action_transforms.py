@@ -1,38 +1,17 @@
-"""TorchRL transforms that shape the snake's action for a learner.
+"""TorchRL transform that shapes the snake's action for a learner.
 
-- :class:`BoundedAction`: the CPG action a is unbounded (paper eq. (decoder) maps any a into
-  [0, 1]), but squashed Gaussian policies need finite bounds: the spec becomes ``Bounded(low,
-  high)`` and incoming actions are clamped to it.
-- :class:`ConstantAction`: removes one action entry from the spec and always sends a constant,
-  e.g. the flat PPO baseline with ``K_f = 1.0`` (paper Sec. VI-A, stage 1 without options).
+:class:`ConstantAction` removes one action entry from the spec and always sends a constant, e.g.
+the flat PPO baseline with ``K_f = 1.0`` (paper Sec. VI-A, stage 1 without options). The bound
+of the CPG action a is declared (and enforced) by the env faces themselves
+(:data:`~optionrl_envs.snake.actuation.ACTION_BOUND`).
 """
 
 from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Bounded, Composite
+from torchrl.data import Composite
 from torchrl.envs import Transform
-
-
-class BoundedAction(Transform):
-    """Clamp the action entry ``key`` to ``[low, high]`` and declare that range in its spec."""
-
-    def __init__(self, low: float, high: float, key: str = "action") -> None:
-        if not low < high:
-            raise ValueError(f"BoundedAction needs low < high, got low={low}, high={high}")
-        super().__init__(in_keys=[], out_keys=[], in_keys_inv=[key], out_keys_inv=[key])
-        self.low, self.high, self.key = float(low), float(high), key
-
-    def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
-        return action.clamp(self.low, self.high)
-
-    def transform_action_spec(self, action_spec: Composite) -> Composite:
-        spec = action_spec[self.key]
-        action_spec[self.key] = Bounded(
-            low=self.low, high=self.high, shape=spec.shape, dtype=spec.dtype, device=spec.device
-        )
-        return action_spec
 
 
 class ConstantAction(Transform):

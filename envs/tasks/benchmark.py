@@ -2,7 +2,7 @@
 
     python -m optionrl_envs.tasks.benchmark                # throughput for B = 1, 4, 8
     python -m optionrl_envs.tasks.benchmark --baseline 24576 --curriculum quick --num-envs 8
-    python -m optionrl_envs.tasks.benchmark --loop snake_ppoc --num-envs 8   # whole training loop vs env
+    python -m optionrl_envs.tasks.benchmark --loop snake_ppoc --num-envs 8   # training loop vs env
     python -m optionrl_envs.tasks.benchmark --steer 2 --levels 0 3 6 --curriculum paper --steps 600
 
 ``--baseline N`` rolls N frames with uniformly random actions and K_f drawn from {0.5, 0.75, 1.0}

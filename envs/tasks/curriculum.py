@@ -24,6 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from optionrl_envs.checks import check_int, check_number
+
+TAU = 2 * np.pi
+LEVEL_KEYS = "goal_radius, fan_angle_deg, distance_low, distance_high, success_rate"
+
 
 @dataclass(frozen=True)
 class CurriculumLevel:
@@ -44,17 +49,35 @@ class CurriculumLevel:
     success_rate: float
 
     def __post_init__(self) -> None:
-        if self.goal_radius <= 0:
-            raise ValueError(f"goal_radius must be > 0 m, got {self.goal_radius}")
-        if not 0 <= self.fan_angle <= 2 * np.pi:
-            raise ValueError(f"fan_angle must be in [0, 2*pi] rad, got {self.fan_angle}")
-        if not 0 <= self.distance_low < self.distance_high:
-            raise ValueError(
-                "need 0 <= distance_low < distance_high, got "
-                f"[{self.distance_low}, {self.distance_high}]"
-            )
-        if not 0 < self.success_rate <= 1:
-            raise ValueError(f"success_rate must be in (0, 1], got {self.success_rate}")
+        """Every field finite and in range, and ``goal_radius < distance_high``: a larger radius
+        holds every goal sampled, so each task would count as reached before the robot moves."""
+        check_number(
+            "goal_radius", self.goal_radius, "give the radius in metres", 0.0, low_open=True
+        )
+        check_number("fan_angle", self.fan_angle, "give the fan's full angle in radians", 0.0, TAU)
+        check_number("distance_low", self.distance_low, "give the nearest goal in metres", 0.0)
+        check_number(
+            "distance_high",
+            self.distance_high,
+            "give the farthest goal in metres, beyond distance_low",
+            self.distance_low,
+            low_open=True,
+        )
+        check_number(
+            "success_rate",
+            self.success_rate,
+            "give the fraction of the window's tasks that passes the level",
+            0.0,
+            1.0,
+            low_open=True,
+        )
+        check_number(
+            "goal_radius",
+            self.goal_radius,
+            "goals are sampled at most distance_high away: shrink goal_radius",
+            high=self.distance_high,
+            high_open=True,
+        )
 
 
 @dataclass(frozen=True)
@@ -68,26 +91,26 @@ class Curriculum:
     def __post_init__(self) -> None:
         if not self.levels:
             raise ValueError("a curriculum needs at least one level")
-        if self.window < 1:
-            raise ValueError(f"window must be >= 1 task, got {self.window}")
+        for i, level in enumerate(self.levels):
+            if not isinstance(level, CurriculumLevel):
+                raise ValueError(
+                    f"curriculum level {i} must be a CurriculumLevel, got "
+                    f"{type(level).__name__}; build tables of mappings with Curriculum.from_config"
+                )
+        check_int("window", self.window, 1, "give the number of tasks in the success window")
         if self.check_ordering:
             self._check_ordering()
 
     @classmethod
     def from_config(cls, levels: Iterable[Mapping[str, Any]], **kwargs: Any) -> Curriculum:
-        """Build from a list of mappings (e.g. a Hydra list); angles are given in degrees."""
-        rows = []
-        for i, row in enumerate(levels):
-            row = dict(row)
-            try:
-                fan_deg = row.pop("fan_angle_deg")
-                rows.append(CurriculumLevel(fan_angle=float(np.deg2rad(fan_deg)), **row))
-            except (KeyError, TypeError) as err:
-                raise ValueError(
-                    f"curriculum level {i} is malformed ({err}); expected keys goal_radius, "
-                    "fan_angle_deg, distance_low, distance_high, success_rate"
-                ) from err
-        return cls(levels=tuple(rows), **kwargs)
+        """Build from a list of mappings (e.g. a Hydra list); angles are given in degrees.
+
+        A bad value is reported with its level index, e.g. ``curriculum level 2: goal_radius
+        must be a finite number > 0, got nan; ...``.
+        """
+        return cls(
+            levels=tuple(_level_from_config(i, row) for i, row in enumerate(levels)), **kwargs
+        )
 
     def _check_ordering(self) -> None:
         for i in range(1, len(self.levels)):
@@ -113,6 +136,31 @@ class Curriculum:
 
     def __len__(self) -> int:
         return len(self.levels)
+
+
+def _level_from_config(index: int, row: Mapping[str, Any]) -> CurriculumLevel:
+    """Level ``index`` of a config table (``fan_angle_deg`` in degrees); errors name the level."""
+    if not isinstance(row, Mapping):
+        raise ValueError(
+            f"curriculum level {index} must be a mapping with keys {LEVEL_KEYS}, got {row!r}; "
+            "write each level as {goal_radius: ..., fan_angle_deg: ..., ...}"
+        )
+    row = dict(row)
+    try:
+        fan_deg = check_number(
+            "fan_angle_deg",
+            row.pop("fan_angle_deg"),
+            "give the fan's full angle in degrees",
+            0,
+            360,
+        )
+        return CurriculumLevel(fan_angle=float(np.deg2rad(fan_deg)), **row)
+    except (KeyError, TypeError) as err:
+        raise ValueError(
+            f"curriculum level {index} is malformed ({err}); expected keys {LEVEL_KEYS}"
+        ) from err
+    except ValueError as err:
+        raise ValueError(f"curriculum level {index}: {err}") from err
 
 
 class CurriculumTracker:

@@ -32,12 +32,64 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from optionrl_envs.checks import check_number
 from optionrl_envs.snake.config import TABLE_II, SnakeConfig
 from optionrl_envs.snake.model import GRAVITY
 
 #: Table II of the paper: parameter -> (low, high); the physical ranges are the snake config's.
 PAPER_RANGES: dict[str, tuple[float, float]] = {**TABLE_II, "gravity_angle": (-0.001, 0.001)}
 PARAMETERS = tuple(PAPER_RANGES)
+
+#: Largest gravity tilt |alpha| (rad) a range may reach. At pi/2 gravity lies in the floor's
+#: plane and beyond it pulls the snake off the floor (cos(alpha) <= 0): the model is no longer
+#: a snake on a tilted floor. Degrees given where radians are meant (e.g. [-5, 5]) land beyond.
+MAX_GRAVITY_ANGLE = np.pi / 2
+
+_POSITIVE = {"low": 0.0, "low_open": True}
+#: Physical domain of every parameter's draws (:func:`~optionrl_envs.checks.check_number`
+#: bounds): masses, ground friction and lambda > 0, the wheels' rolling resistance C_rr >= 0
+#: (as :class:`SnakeConfig` accepts them), ``|gravity_angle| < MAX_GRAVITY_ANGLE``.
+DOMAINS: dict[str, dict[str, Any]] = dict.fromkeys(TABLE_II, _POSITIVE) | {
+    "wheel_friction": {"low": 0.0},
+    "gravity_angle": {
+        "low": -MAX_GRAVITY_ANGLE,
+        "high": MAX_GRAVITY_ANGLE,
+        "low_open": True,
+        "high_open": True,
+    },
+}
+
+#: How every parameter is given, as in :class:`SnakeConfig` (gravity: the tilt angle alpha).
+UNITS = {
+    "ground_friction": "as a sliding friction coefficient > 0",
+    "wheel_friction": "as a rolling-resistance coefficient C_rr >= 0",
+    "module_mass": "in kg",
+    "tail_mass": "in kg",
+    "head_mass": "in kg",
+    "max_pressure": "in psi",
+    "gravity_angle": "in radians, |alpha| < pi/2 (the floor stays below the snake)",
+}
+
+
+def check_range(name: str, bounds: Any) -> tuple[float, float]:
+    """``(low, high)`` of parameter ``name`` as floats: a pair of finite numbers inside the
+    parameter's physical domain (:data:`DOMAINS`) with ``low <= high``; else ValueError naming
+    ``domain_randomization.ranges.<name>``."""
+    key = f"domain_randomization.ranges.{name}"
+    example = list(PAPER_RANGES[name])
+    try:
+        low, high = bounds
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{key} must be a [low, high] pair of numbers, got {bounds!r}; write e.g. "
+            f"{name}: {example} (a fixed value v is [v, v])"
+        ) from None
+    fix = f"give {name} {UNITS[name]} (paper Table II: {example})"
+    low = check_number(f"{key} low", low, fix, **DOMAINS[name])
+    high = check_number(f"{key} high", high, fix, **DOMAINS[name])
+    if not low <= high:
+        raise ValueError(f"{key} must have low <= high, got [{low}, {high}]; swap the bounds")
+    return low, high
 
 
 @dataclass(frozen=True)
@@ -47,27 +99,31 @@ class DomainRandomizationConfig:
     Attributes:
         enabled: False leaves every snake on the nominal model.
         ranges: parameter -> (low, high); missing parameters stay nominal. Keys must be among
-            :data:`PARAMETERS`; defaults to the paper's Table II.
+            :data:`PARAMETERS`, bounds inside :data:`DOMAINS` (:func:`check_range`); defaults to
+            the paper's Table II.
     """
 
     enabled: bool = True
     ranges: Mapping[str, tuple[float, float]] = field(default_factory=lambda: dict(PAPER_RANGES))
 
     def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool | np.bool_):
+            raise ValueError(
+                f"domain_randomization.enabled must be true or false, got {self.enabled!r}; "
+                "write enabled: true or enabled: false"
+            )
+        if not isinstance(self.ranges, Mapping):
+            raise ValueError(
+                f"domain_randomization.ranges must be a mapping {{parameter: [low, high]}}, got "
+                f"{self.ranges!r}; see conf/domain_randomization/table_ii.yaml"
+            )
         unknown = set(self.ranges) - set(PARAMETERS)
         if unknown:
             raise ValueError(
                 f"unknown domain randomisation parameters {sorted(unknown)}; "
                 f"choose from {list(PARAMETERS)}"
             )
-        clean = {}
-        for name, bounds in self.ranges.items():
-            low, high = (float(b) for b in bounds)
-            if not low <= high:
-                raise ValueError(f"range of {name} must have low <= high, got [{low}, {high}]")
-            if name != "gravity_angle" and low < 0:
-                raise ValueError(f"range of {name} must be >= 0, got [{low}, {high}]")
-            clean[name] = (low, high)
+        clean = {name: check_range(name, bounds) for name, bounds in self.ranges.items()}
         object.__setattr__(self, "ranges", clean)
 
     @classmethod
@@ -83,11 +139,8 @@ class DomainRandomizationConfig:
                 f"expected {sorted(allowed)}"
             )
         ranges = cfg.get("ranges")
-        if ranges is None:
-            ranges = PAPER_RANGES
         return cls(
-            enabled=bool(cfg.get("enabled", True)),
-            ranges={name: tuple(bounds) for name, bounds in ranges.items()},
+            enabled=cfg.get("enabled", True), ranges=PAPER_RANGES if ranges is None else ranges
         )
 
 

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from optionrl_envs.checks import check_int, check_number
 from optionrl_envs.tasks.curriculum import Curriculum, CurriculumTracker, sample_goals
 
 TASK_OUTCOMES = ("reached", "starved", "missed", "timed_out")
@@ -71,18 +72,23 @@ class GoalTrackingConfig:
     still_speed: float = 1e-3
 
     def __post_init__(self) -> None:
-        for name in ("reward_velocity", "reward_goal", "starve_speed", "still_speed"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        """Weights and speeds finite and >= 0 (a NaN or infinite weight makes every reward
+        non-finite, so every update would be skipped), times finite and > 0 (they are counted in
+        control steps: a large finite time stands for "never"), ``miss_steps`` an int >= 1."""
+        for name in ("reward_velocity", "reward_goal"):
+            check_number(name, getattr(self, name), "give a finite weight, 0 drops the term", 0.0)
+        for name in ("starve_speed", "still_speed"):
+            check_number(name, getattr(self, name), "give a speed in m/s", 0.0)
         for name in ("starve_time", "max_task_time"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0 s, got {getattr(self, name)}")
+            check_number(
+                name, getattr(self, name), "give a finite duration in s", 0.0, low_open=True
+            )
         if self.velocity_term not in VELOCITY_TERMS:
             raise ValueError(
-                f"velocity_term must be one of {VELOCITY_TERMS}, got {self.velocity_term!r}"
+                f"velocity_term must be one of {VELOCITY_TERMS}, got {self.velocity_term!r}; "
+                "use 'signed' (moving away costs) or 'absolute' (the paper's equation)"
             )
-        if self.miss_steps < 1:
-            raise ValueError(f"miss_steps must be >= 1, got {self.miss_steps}")
+        check_int("miss_steps", self.miss_steps, 1, "give a number of control steps")
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:

@@ -1,9 +1,10 @@
 """The soft snake's goal-tracking task (paper Sec. II, IV-C, V, VI) on the batched snake core.
 
 :class:`SnakeGoalTask` implements the :class:`~optionrl_envs.snake.tasks.SnakeTask` hooks with
-:class:`~optionrl_envs.tasks.goal_tracking.GoalTracking`, so the TorchRL face (:class:`SnakeGoalEnv`,
-:func:`make_snake_goal_env`), the dm_control face (``optionrl_envs.snake.load(task=...)``) and the
-Gymnasium face (:mod:`optionrl_envs.tasks.snake_gym`) share one implementation.
+:class:`~optionrl_envs.tasks.goal_tracking.GoalTracking`, so the TorchRL face
+(:class:`SnakeGoalEnv`, :func:`make_snake_goal_env`), the dm_control face
+(``optionrl_envs.snake.load(task=...)``) and the Gymnasium face
+(:mod:`optionrl_envs.tasks.snake_gym`) share one implementation.
 
 Step contract. Both faces call, after every control step, ``reward(sim)`` first, then
 ``done(sim)``, then ``observe(sim)``. The goal task is advanced exactly once per control step,
@@ -38,8 +39,9 @@ the simulator) gets a new goal and is counted in ``task_diverged``; divergences 
 curriculum window (they measure the simulator, not the learner).
 
 Domain randomisation (paper Table II): every reset draws new physical parameters for the reset
-snakes (:mod:`optionrl_envs.tasks.domain_randomization`). All randomness (goals, parameters) comes from the
-task's own seeded generator; the ``rng`` the faces pass (CPG-state noise) is not used here.
+snakes (:mod:`optionrl_envs.tasks.domain_randomization`). All randomness (goals, parameters)
+comes from the task's own seeded generator; the ``rng`` the faces pass (CPG-state noise) is not
+used here.
 """
 
 from __future__ import annotations
@@ -53,11 +55,13 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import CatTensors, Compose, StepCounter, TransformedEnv
 
+from optionrl_envs.checks import check_int
 from optionrl_envs.snake import sensors
+from optionrl_envs.snake.actuation import ACTION_BOUND
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.simulator import SnakeSim
 from optionrl_envs.snake.torchrl_env import SnakeEnv
-from optionrl_envs.tasks.action_transforms import BoundedAction, ConstantAction
+from optionrl_envs.tasks.action_transforms import ConstantAction
 from optionrl_envs.tasks.curriculum import Curriculum
 from optionrl_envs.tasks.domain_randomization import (
     PARAMETERS,
@@ -226,8 +230,8 @@ class SnakeGoalTask:
 
 
 class SnakeGoalEnv(SnakeEnv):
-    """:class:`~optionrl_envs.snake.torchrl_env.SnakeEnv` with a :class:`SnakeGoalTask` and the trainer's
-    task hooks (``task_state`` / ``load_task_state`` / ``metrics``, see
+    """:class:`~optionrl_envs.snake.torchrl_env.SnakeEnv` with a :class:`SnakeGoalTask` and the
+    trainer's task hooks (``task_state`` / ``load_task_state`` / ``metrics``, see
     ``optionrl.train.task_hooks``); ``set_seed`` also reseeds the task."""
 
     def __init__(self, task: SnakeGoalTask, **kwargs: Any) -> None:
@@ -285,7 +289,7 @@ def make_snake_goal_env(
     snake: SnakeConfig | Mapping[str, Any] | None = None,
     max_steps: int = 1000,
     seed: int | None = None,
-    action_bound: float = 3.0,
+    action_bound: float = ACTION_BOUND,
     fixed_kf: float | None = None,
     randomize_cpg: bool = False,
     physics_threads: int = 1,
@@ -293,24 +297,21 @@ def make_snake_goal_env(
 ) -> TransformedEnv:
     """Batched TorchRL goal-tracking env of ``num_envs`` snakes.
 
-    ``SnakeGoalEnv`` + :class:`BoundedAction` (a in ``[-action_bound, action_bound]``; 3 gives
-    tonic inputs sigmoid(3) = 0.95 at most) + optional :class:`ConstantAction` (``fixed_kf``: the
-    ``kf`` action disappears and K_f is held at that value, e.g. flat PPO with K_f = 1.0) +
+    ``SnakeGoalEnv`` (a in ``[-action_bound, action_bound]``, clipped; 3 gives tonic inputs
+    sigmoid(3) = 0.95 at most) + optional :class:`ConstantAction` (``fixed_kf``: the ``kf``
+    action disappears and K_f is held at that value, e.g. flat PPO with K_f = 1.0) +
     ``CatTensors`` of :data:`POLICY_KEYS` into ``"observation"`` (keys kept) +
     ``StepCounter(max_steps)`` (the physical episode's time limit). ``physics_threads`` threads
     step the snakes' physics in parallel (``SnakeSim``; results do not depend on it).
     """
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
-    if max_steps < 1:
-        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-    if action_bound <= 0:
-        raise ValueError(f"action_bound must be > 0, got {action_bound}")
+    num_envs = check_int("num_envs", num_envs, 1, "give the number of snakes stepped as one batch")
+    check_int("max_steps", max_steps, 1, "give the control steps of a physical episode")
     snake_config = _as(SnakeConfig, snake)
     if fixed_kf is not None and not snake_config.kf_min <= fixed_kf <= snake_config.kf_max:
         raise ValueError(
             f"fixed_kf={fixed_kf} is outside the env's range "
-            f"[{snake_config.kf_min}, {snake_config.kf_max}]"
+            f"[{snake_config.kf_min}, {snake_config.kf_max}]; give a K_f in that range, or null "
+            "to keep K_f as an action"
         )
     goal_task = SnakeGoalTask(
         curriculum_from_config(curriculum),
@@ -323,11 +324,13 @@ def make_snake_goal_env(
         seed=seed,
     )
     base = SnakeGoalEnv(
-        goal_task, randomize_cpg=randomize_cpg, n_threads=physics_threads, device=device
+        goal_task,
+        randomize_cpg=randomize_cpg,
+        n_threads=physics_threads,
+        action_bound=action_bound,
+        device=device,
     )
-    transforms = [BoundedAction(-action_bound, action_bound)]
-    if fixed_kf is not None:
-        transforms.append(ConstantAction("kf", fixed_kf))
+    transforms = [ConstantAction("kf", fixed_kf)] if fixed_kf is not None else []
     transforms += [
         CatTensors(list(POLICY_KEYS), out_key="observation", del_keys=False, sort=False),
         StepCounter(max_steps),

@@ -1,13 +1,15 @@
 """Gymnasium face of the snake goal task: one snake (B = 1), flat observation and action.
 
-``gymnasium.make("optionrl/SoftSnakeGoal-v0")`` (registered by ``import optionrl_envs.tasks``) builds it
-with the paper's curriculum and Table II domain randomisation, and a 1000-step time limit.
+``gymnasium.make("optionrl/SoftSnakeGoal-v0")`` (registered by ``import optionrl_envs.tasks``)
+builds it with the paper's curriculum and Table II domain randomisation, and a 1000-step time
+limit.
 
 - Observation ``Box((4 + 2n,))`` float32: ``[rho_g, d rho_g/dt, theta_g, d theta_g/dt,
   kappa_1..kappa_n, u^e_1..u^e_n of the previous action]`` (paper Sec. IV-C; see
   :mod:`optionrl_envs.tasks.snake_goal`).
-- Action ``Box((n + 1,))``: ``[a_1..a_n, K_f]`` with a in ``[-action_bound, action_bound]`` and
-  K_f in ``[kf_min, kf_max]`` (values outside are clipped).
+- Action ``Box((n + 1,))``: ``[a_1..a_n, K_f]`` with a in ``[-action_bound, action_bound]``
+  (default :data:`~optionrl_envs.snake.actuation.ACTION_BOUND` = 3, as on the TorchRL and
+  dm_control faces) and K_f in ``[kf_min, kf_max]`` (values outside are clipped).
 - ``terminated`` only when the simulation diverged (the snake was reset, reward 0); goal tasks
   end and restart inside the episode. ``info`` carries the goal, head position, curriculum level,
   the step's task events and the task metrics.
@@ -21,6 +23,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from optionrl_envs.snake.actuation import ACTION_BOUND, check_action_bound
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.simulator import SnakeSim
 from optionrl_envs.tasks.curriculum import Curriculum
@@ -55,10 +58,9 @@ class SoftSnakeGoalEnv(gym.Env):
         task: GoalTrackingConfig | Mapping[str, Any] | None = None,
         domain_randomization: DomainRandomizationConfig | Mapping[str, Any] | None = None,
         snake: SnakeConfig | Mapping[str, Any] | None = None,
-        action_bound: float = 3.0,
+        action_bound: float = ACTION_BOUND,
     ) -> None:
-        if action_bound <= 0:
-            raise ValueError(f"action_bound must be > 0, got {action_bound}")
+        action_bound = check_action_bound(action_bound)
         config = snake if isinstance(snake, SnakeConfig) else SnakeConfig(**dict(snake or {}))
         if isinstance(curriculum, str):
             curriculum = load_curriculum(curriculum)
