@@ -10,7 +10,7 @@ seed: 12345
 torch_threads: 1
 episodes: 10
 max_steps: 1000
-# Where metrics.json is written (default: next to the checkpoint).
+# Where metrics.json is written (default: outputs/eval/<run>/<scenario>/metrics.json).
 output: null
 hydra:
   run:

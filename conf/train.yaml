@@ -1,5 +1,6 @@
 # Primary config of `optionrl-train`. Groups: algo, env, stage, logger, experiment (presets).
 defaults:
+  - train_schema # optionrl/apps/schema.py: the types of every key below
   - _self_
   - algo: ppoc
   - env: pendulum
@@ -8,7 +9,6 @@ defaults:
   - experiment: null
 
 seed: 0
-device: cpu
 # torch intra-op threads: 1 is fastest for small MLPs (measured: a tiny run took 7.1 s with the
 # default threads on a loaded 2-core machine, 0.9 s with 1); raise it for big networks.
 torch_threads: 1
@@ -20,9 +20,12 @@ max_iterations: null
 max_minutes: null
 # Stop once this logged metric reaches 1 (e.g. task_passed_final: the curriculum's top level).
 stop_when: null
-# Output directory (Hydra's run/sweep dir by default).
-run_dir: ${hydra:runtime.output_dir}
-# Path of a checkpoint to resume from (e.g. ${run_dir}/checkpoints/last.pt of a killed run).
+# Output directory: checkpoints, logs, last_metrics.json and Hydra's .hydra/ and train.log. In a
+# sweep (-m) each job writes to run_dir/<its overrides>, e.g. runs/study/seed=1.
+run_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+# Resume from a checkpoint (a path), `auto` (${run_dir}/checkpoints/last.pt if it exists, else
+# start fresh), or null. The saved config is restored; only the settings listed in
+# optionrl/apps/resume.py (RESUME_MAY_CHANGE) may differ (docs/training.md).
 resume: null
 progress_bar: true
 
@@ -40,3 +43,18 @@ eval:
   every: 10 # iterations; 0 disables periodic evaluation
   episodes: 4 # episodes per evaluation (at least; a batched env finishes several at once)
   max_steps: 1000 # steps per eval rollout
+
+hydra:
+  run:
+    dir: ${run_dir}
+  sweep:
+    dir: ${run_dir}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        # settings a resume may change stay out of the job's directory name, so re-issuing a
+        # sweep with resume=auto (and a larger total_frames, ...) finds each job's checkpoint
+        exclude_keys: [run_dir, resume, total_frames, max_minutes, max_iterations, stop_when,
+          progress_bar, torch_threads, env.factory.physics_threads, eval.every, eval.episodes,
+          eval.max_steps, checkpoint.every, checkpoint.keep_every, logger]

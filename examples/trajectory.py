@@ -27,6 +27,9 @@ from _common import make_parser, save_figure, write_metrics
 from matplotlib.collections import LineCollection
 from omegaconf import DictConfig, OmegaConf
 
+from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
+from optionrl.train.checkpoint import load_checkpoint
+from optionrl.train.task_hooks import restore_task_state
 from optionrl_envs.tasks.evaluation import (
     Trace,
     fixed_level,
@@ -35,9 +38,6 @@ from optionrl_envs.tasks.evaluation import (
     tracking_metrics,
 )
 from optionrl_envs.tasks.goal_tracking import TASK_OUTCOMES
-from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
-from optionrl.train.checkpoint import load_checkpoint
-from optionrl.train.task_hooks import restore_task_state
 
 SECTIONS = ("model", "config", "schedule", "env_task_state")
 

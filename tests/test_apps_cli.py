@@ -21,7 +21,7 @@ def test_config_typo_shows_hydra_struct_message(monkeypatch, capsys, tmp_path):
     monkeypatch.chdir(tmp_path)
     assert run_main(monkeypatch, "algo.lrr=1e-4") == 1
     err = capsys.readouterr().err
-    assert "Could not override 'algo.lrr'" in err and "Key 'lrr' is not in struct" in err
+    assert "Could not override 'algo.lrr'" in err and "Key 'lrr' not in 'AlgoConfig'" in err
 
 
 def test_unknown_config_group_option(monkeypatch, capsys, tmp_path):
@@ -48,3 +48,41 @@ def test_multirun_sweep_runs_every_job(tmp_path):
     assert result.returncode == 0, result.stderr[-2000:]
     assert len(list((tmp_path / "sweep").glob("*/checkpoints/last.pt"))) == 4
     assert (tmp_path / "sweep" / "multirun.yaml").is_file()
+
+
+def train_command():
+    script = shutil.which("optionrl-train")
+    return [script] if script else [sys.executable, "-m", "optionrl.apps.train"]
+
+
+def test_everything_the_run_writes_goes_under_run_dir(tmp_path):
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    args = ["experiment=tiny", "eval.every=0", f"run_dir={tmp_path / 'run'}"]
+    result = subprocess.run(
+        [*train_command(), *args], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert list(cwd.iterdir()) == []  # no ./outputs/<date>/<time>/.hydra, no train.log
+    for name in (".hydra/config.yaml", "train.log", "checkpoints/last.pt", "last_metrics.json"):
+        assert (tmp_path / "run" / name).is_file(), name
+
+
+def test_reissued_sweep_with_resume_auto_continues_every_job(tmp_path):
+    sweep = tmp_path / "study"
+    args = ["-m", "experiment=tiny", "eval.every=0", "seed=0,1", f"run_dir={sweep}"]
+    for total_frames in (64, 128):  # a later session re-issues the command with a larger budget
+        result = subprocess.run(
+            [*train_command(), *args, "resume=auto", f"total_frames={total_frames}"],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert result.returncode == 0, result.stderr[-2000:]
+    from optionrl.train.checkpoint import load_checkpoint
+
+    for seed in (0, 1):
+        state = load_checkpoint(sweep / f"experiment=tiny,seed={seed}" / "checkpoints" / "last.pt")
+        assert state["counters"]["frames"] == 128 and state["config"]["seed"] == seed
+    assert "resumed" in (sweep / "experiment=tiny,seed=0" / "train.log").read_text()

@@ -98,14 +98,14 @@ def test_resume_is_bit_identical(tmp_path):
 def test_resume_with_other_algorithm_is_a_clear_error(tmp_path):
     run(tiny_cfg(tmp_path / "a"))
     resume = f"resume={tmp_path / 'a' / 'checkpoints' / 'last.pt'}"
-    with pytest.raises(CheckpointError, match="algorithm 'ppoc'"):
+    with pytest.raises(CheckpointError, match=r"algo\.name: saved 'ppoc', requested 'ppo'"):
         run(tiny_cfg(tmp_path / "b", "algo=ppo", "algo.hidden=[16,16]", resume))
 
 
 def test_resume_with_other_network_is_a_clear_error(tmp_path):
     run(tiny_cfg(tmp_path / "a"))
     resume = f"resume={tmp_path / 'a' / 'checkpoints' / 'last.pt'}"
-    with pytest.raises(CheckpointError, match="does not fit this configuration"):
+    with pytest.raises(CheckpointError, match=r"algo\.hidden\.0: saved 16, requested 8"):
         run(tiny_cfg(tmp_path / "b", "algo.hidden=[8,8]", "total_frames=256", resume))
 
 
@@ -120,16 +120,19 @@ def eval_cfg(*overrides):
         return compose("eval", overrides=list(overrides))
 
 
-def test_eval_writes_metrics_json(tmp_path):
-    run(tiny_cfg(tmp_path))
-    ckpt = tmp_path / "checkpoints" / "last.pt"
+def test_eval_writes_metrics_json_under_outputs_not_next_to_the_checkpoint(tmp_path, monkeypatch):
+    run(tiny_cfg(tmp_path / "run"))
+    ckpt = tmp_path / "run" / "checkpoints" / "last.pt"
+    monkeypatch.chdir(tmp_path)
     metrics = run_eval(eval_cfg(f"checkpoint={ckpt}", "episodes=1", "max_steps=30"))
-    written = json.loads((tmp_path / "checkpoints" / "metrics.json").read_text())
+    written = json.loads((tmp_path / "outputs/eval/run_last/rollout/metrics.json").read_text())
     assert written == metrics and metrics["frames"] == 128.0
+    assert sorted(p.name for p in ckpt.parent.iterdir()) == ["last.pt"]
     assert "eval/episode_return" in metrics
 
 
-def test_eval_on_env_with_other_observation_shape_names_both_shapes(tmp_path):
+def test_eval_on_env_with_other_observation_shape_names_both_shapes(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default output goes under ./outputs
     with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
         train_cfg = compose("train", overrides=[f"run_dir={tmp_path}", *PENDULUM_PPO])
     run(train_cfg)

@@ -1,5 +1,7 @@
 # fixed_goals metrics with the physics set exactly at and beyond the Table II bounds, one named
 # variant each (unnamed parameters nominal), to show what domain randomisation buys.
+# the env a checkpoint must have been trained on (optionrl-eval checks before any work)
+requires_env: optionrl_envs.tasks.snake_goal.make_snake_goal_env
 evaluator:
   _target_: optionrl_envs.tasks.evaluation.HeldoutPhysics
   steps: 1200

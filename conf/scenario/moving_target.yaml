@@ -1,5 +1,7 @@
 # A goal moving slowly along a circle arc ("the policy can also follow the slowly moving target",
 # paper Sec. VI): head-to-target distance over time. DR off.
+# the env a checkpoint must have been trained on (optionrl-eval checks before any work)
+requires_env: optionrl_envs.tasks.snake_goal.make_snake_goal_env
 evaluator:
   _target_: optionrl_envs.tasks.evaluation.MovingTarget
   path: arc # arc | line

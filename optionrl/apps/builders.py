@@ -1,8 +1,8 @@
 """Config -> objects for the Hydra apps: environments (via ``_target_``), algorithm, schedule.
 
-The apps are the only place where configs meet code (DESIGN.md §2: conf -> apps -> (optionrl,
-envs)); environments are instantiated from ``env.factory._target_``, so a user's own env plugs in
-exactly like Four Rooms or the snake.
+The apps are the only place where configs meet code (conf -> apps -> (optionrl, envs));
+environments are instantiated from ``env.factory._target_``, so a user's own env plugs in exactly
+like Four Rooms or the snake.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from optionrl.apps.schema import ConfigError
 from optionrl.stages import StageSchedule
 from optionrl.train.algorithms import (
     ALGORITHMS,
@@ -45,6 +46,11 @@ def _instantiate_env(factory_cfg: DictConfig) -> EnvBase:
 def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBase:
     """Base env (batched as configured) + ``transforms`` + StepCounter, RewardSum (+ options)."""
     batching = env_cfg.batching
+    if batching in ("serial", "parallel") and not int(env_cfg.num_envs) >= 1:
+        raise ConfigError(
+            f"env.num_envs must be >= 1 with env.batching={batching}, got {env_cfg.num_envs}; "
+            "set the number of envs to step in the batch"
+        )
     factory = functools.partial(_instantiate_env, env_cfg.factory)
     if batching == "native" or batching == "single":
         base = factory()

@@ -6,18 +6,28 @@ Examples::
     optionrl-train experiment=four_rooms_oc           # a preset
     optionrl-train -m algo.lr=1e-4,3e-4 seed=0,1,2    # a sweep (multirun)
     optionrl-train resume=outputs/<date>/<time>/checkpoints/last.pt
+    optionrl-train -m experiment=snake_ppoc seed=0,1,2 run_dir=runs/study resume=auto
+
+Everything the run writes, Hydra's own ``.hydra/`` and ``train.log`` included, goes under
+``run_dir`` (in a sweep: ``run_dir/<the job's overrides>``). Resuming restores the saved config
+(:mod:`optionrl.apps.resume`); SIGTERM or Ctrl-C ends the run with a checkpoint.
 """
 
 from __future__ import annotations
 
+import logging
 import random
+import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import hydra
 import numpy as np
 import torch
 from hydra import compose, initialize_config_module
-from omegaconf import DictConfig, OmegaConf
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from optionrl.apps.builders import (
     build_algorithm,
@@ -27,10 +37,17 @@ from optionrl.apps.builders import (
     n_options_of,
     train_settings,
 )
+from optionrl.apps.checks import ensure_writable_dir
+from optionrl.apps.resume import check_resume_config, checkpoint_to_resume, merge_overrides
+from optionrl.apps.schema import ConfigError, check_ranges, register_schemas
 from optionrl.train.algorithms import check_policy_on_env
-from optionrl.train.checkpoint import load_checkpoint
+from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.loggers import make_logger
 from optionrl.train.trainer import CHECKPOINT_SECTIONS, Trainer
+
+CONFIG_MODULE = "optionrl.conf"
+register_schemas()
+log = logging.getLogger(__name__)
 
 
 def seed_everything(seed: int) -> None:
@@ -39,14 +56,52 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def compose_config(overrides: list[str], config_name: str = "train") -> DictConfig:
-    """The app's config with command-line style ``overrides``, for scripts and notebooks."""
-    with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
-        return compose(config_name, overrides=overrides)
+def compose_config(overrides: Sequence[str], config_name: str = "train") -> DictConfig:
+    """The app's config with command-line style ``overrides``, for scripts and notebooks (and
+    inside a running app, where Hydra is already initialised)."""
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name, overrides=list(overrides))
+    with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
+        return compose(config_name, overrides=list(overrides))
 
 
-def run(cfg: DictConfig) -> dict[str, float]:
-    """Build everything from ``cfg``, optionally resume, train; return the last metrics."""
+def output_dir(cfg: DictConfig) -> Path:
+    """Where this run writes: Hydra's output dir inside the app (``run_dir``, or in a sweep
+    ``run_dir/<job overrides>``), else ``cfg.run_dir``."""
+    if HydraConfig.initialized():
+        return Path(HydraConfig.get().runtime.output_dir)
+    return Path(cfg.run_dir)
+
+
+def reconcile_resume(
+    cfg: DictConfig, overrides: Sequence[str] | None, state: dict, source: Path
+) -> tuple[DictConfig, list[str] | None]:
+    """The config (and overrides) of a resumed run: the saved run's overrides with
+    ``overrides`` on top, recomposed, and checked against the saved config (refused where a
+    resume may not change). Without both lists (a caller that passed a composed config only, or
+    a checkpoint migrated from format 1) ``cfg`` itself is checked."""
+    saved_overrides = state.get("overrides")
+    if saved_overrides is not None and overrides is not None:
+        overrides = merge_overrides(saved_overrides, overrides)
+        cfg = compose_config(overrides)
+    check_resume_config(state["config"], OmegaConf.to_container(cfg, resolve=True), source)
+    return cfg, overrides
+
+
+def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, float]:
+    """Build everything from ``cfg``, optionally resume, train; return the last metrics.
+
+    ``overrides`` are the command-line overrides that composed ``cfg`` (the app passes them);
+    they are saved in the checkpoints, and on resume they are applied on top of the saved run's.
+    """
+    check_ranges(cfg)
+    run_dir = ensure_writable_dir(output_dir(cfg), "run_dir")
+    resume_from = checkpoint_to_resume(cfg.resume, run_dir)
+    state = load_checkpoint(resume_from, CHECKPOINT_SECTIONS) if resume_from else None
+    if state is not None:
+        cfg, overrides = reconcile_resume(cfg, overrides, state, resume_from)
+    with open_dict(cfg):
+        cfg.run_dir = str(run_dir)
     torch.set_num_threads(int(cfg.torch_threads))
     seed_everything(int(cfg.seed))
     n_options = n_options_of(cfg)
@@ -56,9 +111,10 @@ def run(cfg: DictConfig) -> dict[str, float]:
         eval_env = build_env(cfg.env, n_options=n_options, seed=int(cfg.seed) + 10_000)
     algorithm = build_algorithm(cfg, env)
     check_policy_on_env(env, algorithm.policy, cfg.env.get("action_key", "action"))
-    run_dir = Path(cfg.run_dir)
-    state = load_checkpoint(cfg.resume, CHECKPOINT_SECTIONS) if cfg.resume else None
-    logger = make_logger(cfg.logger, run_dir, state.get("logger") if state else None)
+    logger_state = None
+    if state is not None and state["config"]["logger"]["backend"] == cfg.logger.backend:
+        logger_state = state.get("logger")
+    logger = make_logger(cfg.logger, run_dir, logger_state)
     trainer = Trainer(
         env,
         algorithm,
@@ -68,10 +124,11 @@ def run(cfg: DictConfig) -> dict[str, float]:
         eval_env=eval_env,
         logger=logger,
         config=OmegaConf.to_container(cfg, resolve=True),
+        overrides=None if overrides is None else list(overrides),
         compat=compat_signature(cfg, env),
     )
     if state is not None:
-        trainer.load_state_dict(state, source=cfg.resume)
+        trainer.load_state_dict(state, source=resume_from)
     try:
         return trainer.train()
     finally:
@@ -83,7 +140,13 @@ def run(cfg: DictConfig) -> dict[str, float]:
 @hydra.main(config_path="pkg://optionrl.conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the last episode return (for sweepers that optimise it)."""
-    metrics = run(cfg)
+    try:
+        metrics = run(cfg, overrides=list(HydraConfig.get().overrides.task))
+    except (ConfigError, CheckpointError) as err:  # bad input: the message says it all
+        log.error("%s", err)
+        sys.exit(1)
+    if "stopped_by_signal" in metrics:
+        sys.exit(128 + int(metrics["stopped_by_signal"]))
     return float(metrics.get("eval/episode_return", metrics.get("episode_return", float("nan"))))
 
 

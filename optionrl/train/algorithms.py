@@ -154,7 +154,7 @@ def build_option_algorithm(
         advantage=loss.value_estimator,
         param_groups=[
             {"params": others, "lr": float(cfg["lr"])},
-            {"params": critic_params, "lr": float(cfg.get("critic_lr", cfg["lr"]))},
+            {"params": critic_params, "lr": float(cfg.get("critic_lr") or cfg["lr"])},
         ],
         agent=agent,
         n_options=n_options,
@@ -223,7 +223,7 @@ def build_ppo_algorithm(
         advantage=loss.value_estimator,
         param_groups=[
             {"params": list(actor.parameters()), "lr": float(cfg["lr"])},
-            {"params": list(critic.parameters()), "lr": float(cfg.get("critic_lr", cfg["lr"]))},
+            {"params": list(critic.parameters()), "lr": float(cfg.get("critic_lr") or cfg["lr"])},
         ],
     )
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from torchrl.record.loggers import Logger, get_logger
+from torchrl.record.loggers import CSVLogger, Logger, get_logger
 
 BACKENDS = ("csv", "tensorboard", "wandb", "mlflow", "none")
 
@@ -29,13 +29,38 @@ def make_logger(
         return None
     if state is not None and backend not in ("csv", "tensorboard", "wandb"):
         state = None  # TorchRL only resumes these backends; mlflow starts a new run.
-    return get_logger(
+    log_dir = Path(run_dir) / "logs"
+    if state is not None:  # continue the saved log, but where this run's run_dir says
+        state = {**state, "log_dir": str(log_dir.resolve())}
+    logger = get_logger(
         backend,
-        logger_name=str(Path(run_dir) / "logs"),
+        logger_name=str(log_dir),
         experiment_name=cfg.get("experiment_name", "optionrl"),
         state_dict=state,
         **dict(cfg.get("kwargs") or {}),
     )
+    if backend == "csv" and state is not None:
+        rewrite_csv_history(logger)
+    return logger
+
+
+def rewrite_csv_history(logger: CSVLogger) -> None:
+    """Rewrite every scalar file of a resumed csv logger from the history in its checkpoint
+    state: rows logged after that checkpoint (by a run that was killed later) are dropped, so
+    each step appears exactly once, and a resume into a new ``run_dir`` carries the history."""
+    experiment = logger.experiment
+    for handle in experiment.files.values():
+        handle.close()
+    experiment.files.clear()
+    scalars_dir = Path(experiment.log_dir) / "scalars"
+    for path in scalars_dir.rglob("*.csv"):
+        name = path.relative_to(scalars_dir).with_suffix("").as_posix()
+        if name not in experiment.scalars:
+            path.unlink()  # a scalar first logged after the checkpoint
+    for name, rows in experiment.scalars.items():
+        path = scalars_dir / f"{name}.csv"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("".join(f"{step},{float(value)}\n" for step, value in rows))
 
 
 def log_scalars(logger: Logger | None, scalars: Mapping[str, float], step: int) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import difflib
 import json
 import logging
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,6 +36,7 @@ from optionrl.train.checkpoint import (
 )
 from optionrl.train.diagnostics import episode_stats, option_stats
 from optionrl.train.loggers import log_scalars
+from optionrl.train.signals import GracefulStop
 from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
 
 log = logging.getLogger(__name__)
@@ -88,6 +90,21 @@ def warn_if_not_logged(name: str | None, metrics: dict[str, float]) -> None:
     )
 
 
+def progress_postfix(
+    metrics: dict[str, float], stage: str, shown: dict[str, str]
+) -> dict[str, str]:
+    """The progress bar's fields: the return of the last batch in which episodes finished (a
+    batch where none did keeps the previous value instead of showing nan), the task level when
+    the env logs one, and the stage. ``shown`` carries the values across iterations."""
+    value = metrics.get("episode_return", float("nan"))
+    if value == value:  # not NaN: some episode finished in this batch
+        shown["ret"] = f"{value:.3g}"
+    if "task_level" in metrics:
+        shown["level"] = f"{metrics['task_level']:.0f}"
+    level = {"level": shown["level"]} if "level" in shown else {}
+    return {"ret": shown.get("ret", "-"), **level, "stage": stage}
+
+
 def loss_total(loss_td: TensorDictBase) -> torch.Tensor:
     """Sum of every ``loss_*`` entry (the contract's convention)."""
     return sum(v for k, v in loss_td.items() if k.startswith("loss_"))
@@ -133,6 +150,7 @@ class Trainer:
         eval_env: EnvBase | None = None,
         logger: Logger | None = None,
         config: dict[str, Any] | None = None,
+        overrides: list[str] | None = None,
         compat: dict[str, Any] | None = None,
     ) -> None:
         if algorithm.agent is None and len(schedule.stages) > 1:
@@ -143,24 +161,66 @@ class Trainer:
         self.env, self.eval_env, self.algorithm = env, eval_env, algorithm
         self.schedule, self.settings, self.logger = schedule, settings, logger
         self.run_dir = Path(run_dir)
-        self.config, self.compat = config or {}, compat or {}
+        self.config, self.overrides, self.compat = config or {}, overrides, compat or {}
         self.optimizer = torch.optim.Adam(algorithm.param_groups)
         self.frames = self.episodes = self.iteration = 0
         self.wall_time = 0.0  # seconds of training over all (resumed) invocations
         self.last_metrics: dict[str, float] = {}
+        self.stop_reason: str | None = None  # why the last invocation ended (see finished())
         self._pending: dict[str, Any] | None = None  # RNG/env state applied after collector init
         self._apply_stage()
 
     # ------------------------------------------------------------------ the loop
     def train(self) -> dict[str, float]:
         """Run until ``total_frames``, ``max_iterations`` more iterations, ``max_minutes`` more
-        minutes of wall clock, or until the logged metric ``stop_when`` is >= 1 (e.g.
-        ``task_passed_final``), whichever comes first; return the last metrics. Evaluates every
-        ``eval_every`` iterations and after the last one."""
+        minutes of wall clock, until the logged metric ``stop_when`` is >= 1 (e.g.
+        ``task_passed_final``), or until a SIGTERM/SIGINT (:mod:`optionrl.train.signals`),
+        whichever comes first; return the last metrics (with ``stopped_by_signal`` after a
+        signal). Evaluates every ``eval_every`` iterations and after the last one; always ends
+        with a checkpoint."""
+        if self.finished():
+            log.warning(
+                "nothing to do: the run already ended at %d frames (%s); raise total_frames "
+                "(or change stop_when) to train on",
+                self.frames,
+                self.stop_reason,
+            )
+            return self.last_metrics
+        with GracefulStop() as stop:
+            return self._train(stop)
+
+    def finished(self) -> bool:
+        """Whether the run reached its end under the current settings: ``total_frames``, or the
+        ``stop_when`` metric it stopped on. (Budgets of one invocation, ``max_minutes`` and
+        ``max_iterations``, and stop signals leave it unfinished: a resume continues it.)"""
+        s = self.settings
+        return self.frames >= s.total_frames or (
+            s.stop_when is not None and self.stop_reason == f"stop_when={s.stop_when}"
+        )
+
+    def _stop_reason(
+        self, metrics: dict[str, float], start: int, start_wall_time: float, signum: int | None
+    ) -> str | None:
+        """Why the run stops after this iteration (the first limit reached), or None."""
+        s = self.settings
+        if self.frames >= s.total_frames:
+            return "total_frames"
+        if s.stop_when is not None and metrics.get(s.stop_when, 0.0) >= 1.0:
+            return f"stop_when={s.stop_when}"
+        if s.max_iterations is not None and self.iteration - start >= s.max_iterations:
+            return "max_iterations"
+        if s.max_minutes is not None and self.wall_time - start_wall_time >= 60 * s.max_minutes:
+            return "max_minutes"
+        if signum is not None:
+            return f"signal {signal.Signals(signum).name}"
+        return None
+
+    def _train(self, stop: GracefulStop) -> dict[str, float]:
         s = self.settings
         collector = self._make_collector()
         bar = tqdm(total=s.total_frames, initial=self.frames, disable=not s.progress_bar)
         start, start_wall_time, clock = self.iteration, self.wall_time, time.monotonic()
+        shown: dict[str, str] = {}  # the progress bar's last finished return and task level
         for batch in collector:
             self.iteration += 1
             self.frames += batch.numel()
@@ -173,16 +233,11 @@ class Trainer:
                 warn_if_not_logged(s.stop_when, metrics)
             now = time.monotonic()
             self.wall_time, clock = self.wall_time + now - clock, now
-            last = (
-                self.frames >= s.total_frames
-                or (s.max_iterations is not None and self.iteration - start >= s.max_iterations)
-                or (
-                    s.max_minutes is not None
-                    and self.wall_time - start_wall_time >= 60 * s.max_minutes
-                )
-                or (s.stop_when is not None and metrics.get(s.stop_when, 0.0) >= 1.0)
-            )
-            if s.eval_every and (self.iteration % s.eval_every == 0 or last):
+            self.stop_reason = self._stop_reason(metrics, start, start_wall_time, stop.signal)
+            last = self.stop_reason is not None
+            # (no evaluation after a stop signal: a pre-empted job has seconds, not minutes)
+            evaluate_now = self.iteration % s.eval_every == 0 or last if s.eval_every else False
+            if evaluate_now and stop.signal is None:
                 metrics |= self.evaluate()
             metrics |= {
                 "stage": float(self.schedule.index),
@@ -192,17 +247,25 @@ class Trainer:
             log_scalars(self.logger, metrics, step=self.frames)
             self.last_metrics = metrics
             bar.update(batch.numel())
-            bar.set_postfix(
-                ret=f"{metrics.get('episode_return', float('nan')):.3g}",
-                stage=self.schedule.current.name,
-            )
+            bar.set_postfix(progress_postfix(metrics, self.schedule.current.name, shown))
             if self.iteration % s.checkpoint_every == 0:
                 self.save()
             if last:
                 break
         bar.close()
         collector.shutdown()
-        self.save()
+        if stop.signal is not None:
+            self.last_metrics["stopped_by_signal"] = float(stop.signal)
+        path = self.save()
+        if stop.signal is not None:
+            log.warning(
+                "stopped by %s at %d frames; checkpoint %s; continue with resume=%s (or "
+                "resume=auto with the same run_dir)",
+                signal.Signals(stop.signal).name,
+                self.frames,
+                path,
+                path,
+            )
         return self.last_metrics
 
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
@@ -299,8 +362,11 @@ class Trainer:
             "env_task_state": collect_task_state(self.env),
             "logger": self.logger.state_dict() if hasattr(self.logger, "state_dict") else None,
             "config": self.config,
+            "overrides": self.overrides,
             "compat": self.compat,
             "algorithm": self.algorithm.name,
+            "stop_reason": self.stop_reason,
+            "metrics": self.last_metrics,
         }
 
     def save(self) -> Path:
@@ -343,6 +409,8 @@ class Trainer:
         counters = state["counters"]
         self.frames, self.episodes = counters["frames"], counters["episodes"]
         self.iteration = counters["iteration"]
+        self.stop_reason = state.get("stop_reason")
+        self.last_metrics = dict(state.get("metrics") or {})
         self.wall_time = float(counters.get("wall_time", 0.0))
         self._pending = {"rng": state["rng"], "env_task_state": state["env_task_state"]}
         self._apply_stage()

@@ -1,0 +1,136 @@
+"""What ``resume=`` means: the saved run's config, plus only the changes a resume may make.
+
+A checkpoint stores the resolved config of its run and the command-line overrides that composed
+it. ``optionrl-train resume=PATH [overrides...]`` recomposes the config from the saved overrides
+with the new ones on top (a new value for a key replaces the saved one) and compares the result
+with the saved config. Every difference must lie under :data:`RESUME_MAY_CHANGE`, or be a key
+*added* to the stage schedule (``+stage.stages.0.max_frames=...``); anything else (a new
+``algo.lr``, ``algo.gamma``, env or network) is refused with the list of differences, because
+the optimiser state, the critic's targets and the curriculum in the checkpoint belong to the
+saved values. The accepted changes then take effect.
+
+Per-invocation settings (:data:`INVOCATION_SETTINGS`: budgets, threads, progress bar, paths)
+are not inherited from the saved command line; the others that may change persist.
+
+``resume=auto`` continues from ``<run_dir>/checkpoints/last.pt`` when that file exists and
+starts a fresh run otherwise, so re-issuing the same (sweep) command continues unfinished jobs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from optionrl.train.checkpoint import CheckpointError
+
+#: Settings of one invocation: a resume never inherits them from the saved command line (a
+#: first run's ``max_iterations=1`` does not stop every later resume after one iteration).
+INVOCATION_SETTINGS = (
+    "run_dir",
+    "resume",
+    "max_minutes",
+    "max_iterations",
+    "progress_bar",
+    "torch_threads",
+    "env.factory.physics_threads",
+)
+#: Config keys (and everything under them) that a resumed run may change.
+RESUME_MAY_CHANGE = (
+    *INVOCATION_SETTINGS,
+    "total_frames",
+    "stop_when",
+    "eval.every",
+    "eval.episodes",
+    "eval.max_steps",
+    "checkpoint",
+    "logger",
+)
+#: Keys under which a resume may add (never change) entries: extending the stage schedule.
+RESUME_MAY_ADD = ("stage.stages",)
+MISSING = object()
+
+
+def checkpoint_to_resume(resume: str | None, run_dir: str | Path) -> Path | None:
+    """The checkpoint ``resume`` points at: None for a fresh run; ``auto`` means
+    ``<run_dir>/checkpoints/last.pt`` if it exists, else a fresh run."""
+    if resume is None or str(resume) == "":
+        return None
+    if str(resume) == "auto":
+        last = Path(run_dir) / "checkpoints" / "last.pt"
+        return last if last.is_file() else None
+    return Path(resume)
+
+
+def override_key(override: str) -> str:
+    """The config key an override sets: ``+a.b=1`` -> ``a.b``; ``~a`` -> ``a``."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
+def merge_overrides(saved: Sequence[str], new: Sequence[str]) -> list[str]:
+    """``saved`` overrides, less :data:`INVOCATION_SETTINGS` and each key that ``new`` sets,
+    followed by ``new``."""
+    replaced = {override_key(o) for o in new}
+    return [
+        o
+        for o in saved
+        if override_key(o) not in replaced and not _under(override_key(o), INVOCATION_SETTINGS)
+    ] + list(new)
+
+
+def _leaves(node: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    if isinstance(node, Mapping) and node:
+        for key, value in node.items():
+            yield from _leaves(value, f"{prefix}.{key}" if prefix else str(key))
+    elif isinstance(node, list) and node:
+        for i, value in enumerate(node):
+            yield from _leaves(value, f"{prefix}.{i}")
+    else:
+        yield prefix, node
+
+
+def config_differences(
+    saved: Mapping[str, Any], requested: Mapping[str, Any]
+) -> list[tuple[str, Any, Any]]:
+    """``(key, saved value, requested value)`` for every leaf that differs (``MISSING`` where a
+    side lacks the key), in key order."""
+    a, b = dict(_leaves(saved)), dict(_leaves(requested))
+    return [
+        (key, a.get(key, MISSING), b.get(key, MISSING))
+        for key in sorted(a.keys() | b.keys())
+        if a.get(key, MISSING) != b.get(key, MISSING)
+    ]
+
+
+def _under(key: str, prefixes: Sequence[str]) -> bool:
+    return any(key == p or key.startswith(p + ".") for p in prefixes)
+
+
+def check_resume_config(
+    saved: Mapping[str, Any], requested: Mapping[str, Any], source: str | Path
+) -> list[tuple[str, Any, Any]]:
+    """Refuse (``CheckpointError`` listing them) differences a resume may not make; return the
+    accepted ones."""
+    differences = config_differences(saved, requested)
+    refused = [
+        (key, old, new)
+        for key, old, new in differences
+        if not _under(key, RESUME_MAY_CHANGE)
+        and not (old is MISSING and _under(key, RESUME_MAY_ADD))
+    ]
+    if refused:
+
+        def show(value: Any) -> str:
+            return "<absent>" if value is MISSING else repr(value)
+
+        lines = "\n".join(
+            f"  {key}: saved {show(old)}, requested {show(new)}" for key, old, new in refused
+        )
+        raise CheckpointError(
+            f"cannot resume {source}: the requested config differs from the saved run's in "
+            f"settings a resume may not change:\n{lines}\nResume restores the saved config; "
+            f"drop these overrides, or start a new run (without resume=) to use them. Settings "
+            f"that may change on resume: {', '.join(RESUME_MAY_CHANGE)}, and additions under "
+            f"{', '.join(RESUME_MAY_ADD)}."
+        )
+    return differences

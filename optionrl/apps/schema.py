@@ -1,0 +1,150 @@
+"""The schema of ``optionrl-train``'s config: types checked at compose time, ranges before work.
+
+The dataclasses below are stored in Hydra's ConfigStore as ``train_schema`` and are the first
+entry of ``conf/train.yaml``'s defaults list, so every value from a YAML file or the command
+line is type-checked while Hydra composes the config (``algo.lr=abc`` fails with Hydra's
+"Error merging override algo.lr=abc ... full_key: algo.lr", before anything is built). Hydra
+checks no ranges; :func:`check_ranges` does, naming the key, and the apps call it before they
+build an env. ``env``, ``stage``, ``algo.loss`` and ``logger.kwargs`` stay free-form: they are
+passed to user-supplied ``_target_`` factories, which check their own arguments.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+
+class ConfigError(ValueError):
+    """A config value is out of range or inconsistent; the message names the key."""
+
+
+@dataclass
+class CollectorConfig:
+    frames_per_batch: int = 2048
+    reset_at_each_iter: bool = False
+
+
+@dataclass
+class CheckpointConfig:
+    every: int = 10
+    keep_every: int | None = None
+
+
+@dataclass
+class EvalConfig:
+    every: int = 10
+    episodes: int = 4
+    max_steps: int = 1000
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "csv"
+    experiment_name: str = "optionrl"
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class AlgoConfig:
+    """Keys every algorithm preset sets; option-specific ones are None for flat PPO."""
+
+    name: str = "ppoc"
+    hidden: list[int] = field(default_factory=lambda: [128, 128])
+    distribution: str = "tanh_normal"
+    lr: float = 3.0e-4
+    critic_lr: float | None = None
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    epochs: int = 10
+    minibatch_size: int | None = 256
+    max_grad_norm: float | None = 0.5
+    n_options: int | None = None  # None: a flat algorithm (ppo)
+    parameterisation: str = "shared"
+    option_policy: str = "softmax"
+    epsilon: float = 0.05
+    loss: Any = None
+
+
+@dataclass
+class TrainConfig:
+    seed: int = 0
+    torch_threads: int = 1
+    total_frames: int = 100_000
+    max_iterations: int | None = None
+    max_minutes: float | None = None
+    stop_when: str | None = None
+    run_dir: str = "outputs"
+    resume: str | None = None
+    progress_bar: bool = True
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    env: Any = None
+    stage: Any = None
+
+
+def register_schemas() -> None:
+    """Store :class:`TrainConfig` as ``train_schema`` (``conf/train.yaml`` builds on it)."""
+    ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+
+
+# ---------------------------------------------------------------------------- ranges
+def _at_least(low: float) -> Callable[[Any], bool]:
+    return lambda v: v >= low
+
+
+def _positive(v: Any) -> bool:
+    return v > 0 and math.isfinite(v)
+
+
+def _unit(v: Any) -> bool:
+    return 0.0 <= v <= 1.0
+
+
+#: ``key: (rule, what the rule says)``; None passes where the schema allows it.
+RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "seed": (_at_least(0), "an integer >= 0"),
+    "torch_threads": (_at_least(1), ">= 1"),
+    "total_frames": (_at_least(1), ">= 1"),
+    "max_iterations": (_at_least(1), ">= 1 or null (no limit)"),
+    "max_minutes": (_positive, "> 0 or null (no limit)"),
+    "collector.frames_per_batch": (_at_least(1), ">= 1"),
+    "checkpoint.every": (_at_least(1), ">= 1 (iterations)"),
+    "checkpoint.keep_every": (_at_least(1), ">= 1 or null (keep only last.pt)"),
+    "eval.every": (_at_least(0), ">= 0 (0 disables evaluation)"),
+    "eval.episodes": (_at_least(1), ">= 1"),
+    "eval.max_steps": (_at_least(1), ">= 1"),
+    "algo.lr": (_positive, "a finite number > 0"),
+    "algo.critic_lr": (_positive, "a finite number > 0 or null (= algo.lr)"),
+    "algo.gamma": (_unit, "in [0, 1]"),
+    "algo.lmbda": (_unit, "in [0, 1]"),
+    "algo.epochs": (_at_least(1), ">= 1"),
+    "algo.minibatch_size": (_at_least(1), ">= 1 or null (the whole batch)"),
+    "algo.max_grad_norm": (_positive, "a finite number > 0 or null (no clipping)"),
+    "algo.n_options": (_at_least(1), ">= 1"),
+    "algo.epsilon": (_unit, "in [0, 1]"),
+}
+
+
+def check_ranges(cfg: DictConfig) -> None:
+    """Raise :class:`ConfigError` naming the first key of :data:`RANGES` (or a hidden width) whose
+    value is out of range (NaN is out of every range)."""
+    for key, (rule, expected) in RANGES.items():
+        value = OmegaConf.select(cfg, key)
+        if value is None:
+            continue
+        if (isinstance(value, float) and math.isnan(value)) or not rule(value):
+            raise ConfigError(f"{key} must be {expected}, got {value!r}")
+    hidden = list(OmegaConf.select(cfg, "algo.hidden") or [])
+    if not hidden or any(width < 1 for width in hidden):
+        raise ConfigError(
+            f"algo.hidden must list layer widths >= 1 (e.g. [64, 64]), got {hidden!r}"
+        )
