@@ -27,9 +27,7 @@ from _common import make_parser, save_figure, write_metrics
 from matplotlib.collections import LineCollection
 from omegaconf import DictConfig, OmegaConf
 
-from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
-from optionrl.train.checkpoint import load_checkpoint
-from optionrl.train.task_hooks import restore_task_state
+from optionrl.apps.experiment import load_policy
 from optionrl_envs.tasks.evaluation import (
     Trace,
     fixed_level,
@@ -39,27 +37,15 @@ from optionrl_envs.tasks.evaluation import (
 )
 from optionrl_envs.tasks.goal_tracking import TASK_OUTCOMES
 
-SECTIONS = ("model", "config", "schedule", "env_task_state")
-
 
 def load_run(
     checkpoint: Path, env_overrides: dict[str, Any], seed: int = 0
 ) -> tuple[Any, Any, DictConfig]:
-    """``(env, policy, train_config)`` of a checkpoint, as ``optionrl-eval`` builds them:
-    the checkpoint's env config merged with ``env_overrides``, weights, stage and task state."""
-    state = load_checkpoint(Path(checkpoint), SECTIONS)
-    cfg = OmegaConf.create(state["config"])
-    cfg.env = OmegaConf.merge(cfg.env, env_overrides)
-    env = build_env(cfg.env, n_options=n_options_of(cfg), seed=seed)
-    algorithm = build_algorithm(cfg, env)
-    algorithm.model.load_state_dict(state["model"])
-    schedule = build_schedule(cfg)
-    schedule.load_state_dict(state["schedule"])
-    if algorithm.agent is not None:
-        schedule.apply(algorithm.agent)
-    restore_task_state(env, state["env_task_state"])
-    env.set_seed(seed)
-    return env, algorithm.policy, cfg
+    """``(env, policy, train_config)`` of a checkpoint, built as ``optionrl-eval`` builds them
+    (:func:`optionrl.apps.experiment.load_policy`): the checkpoint's env config merged with
+    ``env_overrides``, weights, stage and task state."""
+    experiment, state = load_policy(checkpoint, env_overrides, seed=seed)
+    return experiment.env, experiment.algorithm.policy, OmegaConf.create(state["config"])
 
 
 def single_snake(steps: int) -> dict[str, Any]:

@@ -11,9 +11,8 @@ from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import optionrl_envs.tasks
-from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
+from optionrl.apps.experiment import build_experiment
 from optionrl.apps.train import run
-from optionrl.train.algorithms import check_policy_on_env
 from optionrl.train.checkpoint import load_checkpoint, save_checkpoint
 from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
 from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
@@ -100,15 +99,15 @@ def _compose(*overrides):
 @pytest.mark.parametrize("experiment", ["snake_quick", "snake_ppoc", "snake_ppo"])
 def test_experiment_configs_build_env_and_policy(experiment):
     cfg = _compose(f"experiment={experiment}", "env.num_envs=2")
-    env = build_env(cfg.env, n_options=n_options_of(cfg), seed=0)
-    algorithm = build_algorithm(cfg, env)
-    check_policy_on_env(env, algorithm.policy, cfg.env.action_key)
-    build_schedule(cfg)  # stage/paper needs K_f = 1.0 among the option features
+    # builds env, policy (checked on the env) and schedule: stage/paper needs K_f = 1.0 among
+    # the option features
+    built = build_experiment(cfg, with_eval_env=False)
     if experiment == "snake_ppoc":
         assert 1.0 in cfg.env.option_features and list(cfg.algo.hidden) == [128, 128]
         assert cfg.env.factory.curriculum.levels[-1].goal_radius == 0.175
         assert cfg.env.factory.domain_randomization.enabled
-    env.close()
+        assert built.options.n_options == 6  # one option per K_f value
+    built.close()
 
 
 def test_tiny_snake_run_checkpoints_and_resumes_task_state(tmp_path):

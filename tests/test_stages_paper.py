@@ -3,6 +3,7 @@
 import pytest
 
 from optionrl.apps.builders import build_schedule
+from optionrl.apps.options import OptionTable
 from optionrl.apps.train import compose_config, run
 
 
@@ -14,7 +15,7 @@ def paper_cfg(tmp_path, *overrides):
 
 def test_paper_schedule_resolves_kf_one():
     cfg = paper_cfg("/tmp/unused", "algo.n_options=3", "env.option_features=[0.5,0.75,1.0]")
-    schedule = build_schedule(cfg)
+    schedule = build_schedule(cfg, OptionTable.from_config(cfg))
     first, second = schedule.stages
     assert first.fixed_option == 2 and not first.termination_enabled
     assert set(first.train) == {"intra_option_policy", "critic"}
@@ -29,7 +30,8 @@ def test_paper_schedule_resolves_kf_one():
 
 def test_paper_schedule_without_option_table_is_a_clear_error():
     with pytest.raises(ValueError, match="has no option table"):
-        build_schedule(paper_cfg("/tmp/unused"))
+        cfg = paper_cfg("/tmp/unused")
+        build_schedule(cfg, OptionTable.from_config(cfg))
 
 
 def test_stage_one_runs_only_the_kf_one_option(tmp_path):

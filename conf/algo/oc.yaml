@@ -1,7 +1,7 @@
 # Classic on-policy option-critic (Bacon et al. 2017; A2OC-style, Harb et al. 2018):
 # epsilon-greedy policy over options, one gradient step per batch.
 name: oc
-n_options: 4
+n_options: null # null: one per env.option_features, else 4 (optionrl/apps/options.py)
 hidden: [64, 64]
 parameterisation: per_option_heads
 distribution: tanh_normal

@@ -1,6 +1,6 @@
 # PPOC: PPO option-critic (Klissarov et al. 2017; paper Sec. VI).
 name: ppoc
-n_options: 4
+n_options: null # null: one per env.option_features, else 4 (optionrl/apps/options.py)
 hidden: [128, 128]
 parameterisation: shared # shared | per_option_heads
 distribution: tanh_normal # continuous actions: tanh_normal | normal

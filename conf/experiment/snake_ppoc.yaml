@@ -19,7 +19,6 @@ algo:
     # there, and in stage 2 of the paper-setting run switching died out within 60k frames
     # (docs/snake_results.md).
     termination_margin: 0.5
-  n_options: 6
   hidden: [128, 128]
   critic_lr: 5.0e-4
 env:

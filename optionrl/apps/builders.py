@@ -22,18 +22,17 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from optionrl.apps.options import OptionTable
 from optionrl.apps.schema import ConfigError
 from optionrl.stages import StageSchedule
 from optionrl.train.algorithms import (
     ALGORITHMS,
-    OPTION_ALGORITHMS,
     Algorithm,
     build_option_algorithm,
     build_ppo_algorithm,
     env_action_spec,
     observation_shapes,
 )
-from optionrl.train.trainer import TrainSettings
 from optionrl.transforms import make_option_transforms
 
 BATCHING = ("native", "serial", "parallel", "single")
@@ -69,45 +68,42 @@ def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBa
     return env
 
 
-def n_options_of(cfg: DictConfig) -> int | None:
-    return int(cfg.algo.n_options) if cfg.algo.name in OPTION_ALGORITHMS else None
-
-
-def build_algorithm(cfg: DictConfig, env: EnvBase) -> Algorithm:
-    """The configured algorithm; ``algo.loss`` is a ``_partial_`` loss class."""
+def build_algorithm(cfg: DictConfig, env: EnvBase, options: OptionTable | None) -> Algorithm:
+    """The configured algorithm on ``options`` (None for flat PPO); ``algo.loss`` is a
+    ``_partial_`` loss class."""
     name = cfg.algo.name
     if name not in ALGORITHMS:
-        raise ValueError(f"algo.name must be one of {ALGORITHMS}, got {name!r}")
+        raise ConfigError(f"algo.name must be one of {ALGORITHMS}, got {name!r}")
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
     loss_factory = instantiate(cfg.algo.loss)
     obs_keys = list(cfg.env.observation_keys)
     action_key = cfg.env.get("action_key", "action")
-    if name == "ppo":
+    if options is None:
         return build_ppo_algorithm(
             algo_cfg, env, loss_factory, observation_keys=obs_keys, action_key=action_key
         )
-    features = cfg.env.get("option_features")
+    algo_cfg["n_options"] = options.n_options
     return build_option_algorithm(
         algo_cfg,
         env,
         loss_factory,
         observation_keys=obs_keys,
         action_key=action_key,
-        option_features=None if features is None else list(features),
-        option_feature_key=cfg.env.get("option_feature_key"),
+        option_features=None if options.features is None else list(options.features),
+        option_feature_key=options.feature_key,
     )
 
 
-def build_schedule(cfg: DictConfig) -> StageSchedule:
+def build_schedule(cfg: DictConfig, options: OptionTable | None) -> StageSchedule:
+    """The stage schedule; a stage's ``fixed_option_feature`` is resolved against ``options``."""
     schedule = StageSchedule.from_config(OmegaConf.to_container(cfg.stage.stages, resolve=True))
-    n_options = n_options_of(cfg)
-    if n_options is not None:
-        features = cfg.env.get("option_features")
-        schedule.resolve(None if features is None else list(features), n_options)
+    if options is not None:
+        features = None if options.features is None else list(options.features)
+        schedule.resolve(features, options.n_options)
     return schedule
 
 
-def compat_signature(cfg: DictConfig, env: EnvBase) -> dict[str, Any]:
+def compat_signature(cfg: DictConfig, env: EnvBase, n_options: int | None) -> dict[str, Any]:
     """Shapes a checkpoint must agree with: observation shapes and the action shape."""
     action_key = cfg.env.get("action_key", "action")
     action = env_action_spec(env, action_key)
@@ -115,26 +111,5 @@ def compat_signature(cfg: DictConfig, env: EnvBase) -> dict[str, Any]:
         "observation_shapes": observation_shapes(env, list(cfg.env.observation_keys)),
         "action_shape": tuple(action.shape),
         "action_key": action_key,
-        "n_options": n_options_of(cfg),
+        "n_options": n_options,
     }
-
-
-def train_settings(cfg: DictConfig) -> TrainSettings:
-    return TrainSettings(
-        total_frames=int(cfg.total_frames),
-        frames_per_batch=int(cfg.collector.frames_per_batch),
-        epochs=int(cfg.algo.epochs),
-        minibatch_size=cfg.algo.minibatch_size,
-        max_grad_norm=cfg.algo.max_grad_norm,
-        reset_at_each_iter=bool(cfg.collector.reset_at_each_iter),
-        max_iterations=cfg.max_iterations,
-        max_minutes=cfg.get("max_minutes"),
-        stop_when=cfg.get("stop_when"),
-        checkpoint_every=int(cfg.checkpoint.every),
-        keep_every=cfg.checkpoint.keep_every,
-        eval_every=int(cfg.eval.every),
-        eval_episodes=int(cfg.eval.episodes),
-        eval_max_steps=int(cfg.eval.max_steps),
-        eval_seed=int(cfg.seed) + 10_000,
-        progress_bar=bool(cfg.progress_bar),
-    )

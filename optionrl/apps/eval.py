@@ -23,13 +23,11 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from optionrl.apps.builders import build_algorithm, build_env, build_schedule, n_options_of
 from optionrl.apps.checks import ensure_writable_file
+from optionrl.apps.experiment import CHECKPOINT_POLICY_SECTIONS, experiment_from_state
 from optionrl.apps.schema import ConfigError
 from optionrl.apps.train import seed_everything
-from optionrl.train.algorithms import check_env_matches
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
-from optionrl.train.task_hooks import restore_task_state
 from optionrl.train.trainer import evaluate
 
 
@@ -60,47 +58,32 @@ def check_scenario_env(scenario: Mapping, train_cfg: DictConfig, checkpoint: Pat
 def run_eval(cfg: DictConfig) -> dict[str, float]:
     """Evaluate ``cfg.checkpoint`` deterministically; write and return the metrics."""
     path = Path(cfg.checkpoint)
-    state = load_checkpoint(path, ("model", "config", "compat", "schedule", "env_task_state"))
-    train_cfg = OmegaConf.create(state["config"])
+    state = load_checkpoint(path, CHECKPOINT_POLICY_SECTIONS)
     scenario = cfg.get("scenario") or {}
-    check_scenario_env(scenario, train_cfg, path)
+    check_scenario_env(scenario, OmegaConf.create(state["config"]), path)
     output = ensure_writable_file(cfg.output or default_output(path, scenario), "output")
     overrides = cfg.get("env_overrides")
-    for patch in (scenario.get("env_overrides"), overrides):
-        if patch:
-            train_cfg.env = OmegaConf.merge(train_cfg.env, patch)
+    env_overrides = OmegaConf.merge(scenario.get("env_overrides") or {}, overrides or {})
     torch.set_num_threads(int(cfg.torch_threads))
     seed_everything(int(cfg.seed))
-    env = build_env(train_cfg.env, n_options=n_options_of(train_cfg), seed=int(cfg.seed))
-    compat = state["compat"]
-    check_env_matches(
-        env, compat["observation_shapes"], compat["action_shape"], compat["action_key"]
+    experiment, _ = experiment_from_state(
+        state, path, env_overrides, seed=int(cfg.seed), restore_task=not overrides
     )
-    algorithm = build_algorithm(train_cfg, env)
+    policy = experiment.algorithm.policy
     try:
-        algorithm.model.load_state_dict(state["model"])
-    except RuntimeError as err:
-        raise CheckpointError(
-            f"checkpoint {path}: the model weights do not fit the network built from its own "
-            f"config ({err}); the file is incompatible with this optionrl version"
-        ) from err
-    schedule = build_schedule(train_cfg)
-    schedule.load_state_dict(state["schedule"])
-    if algorithm.agent is not None:
-        schedule.apply(algorithm.agent)
-    if not overrides:
-        restore_task_state(env, state["env_task_state"])
-    env.set_seed(int(cfg.seed))
-    if scenario:
-        evaluator = instantiate(scenario["evaluator"])
-        metrics = dict(evaluator(env, algorithm.policy, output.parent))
-    else:
-        metrics = evaluate(
-            env, algorithm.policy, max_steps=int(cfg.max_steps), min_episodes=int(cfg.episodes)
-        )
-    metrics |= {"frames": float(state["counters"]["frames"]), "stage": schedule.current.name}
+        if scenario:
+            metrics = dict(
+                instantiate(scenario["evaluator"])(experiment.env, policy, output.parent)
+            )
+        else:
+            metrics = evaluate(
+                experiment.env, policy, max_steps=int(cfg.max_steps), min_episodes=int(cfg.episodes)
+            )
+    finally:
+        experiment.close()
+    stage = experiment.schedule.current.name
+    metrics |= {"frames": float(state["counters"]["frames"]), "stage": stage}
     output.write_text(json.dumps(metrics, indent=2))
-    env.close()
     return metrics
 
 

@@ -29,18 +29,11 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from optionrl.apps.builders import (
-    build_algorithm,
-    build_env,
-    build_schedule,
-    compat_signature,
-    n_options_of,
-    train_settings,
-)
 from optionrl.apps.checks import ensure_writable_dir
+from optionrl.apps.experiment import build_experiment
+from optionrl.apps.options import with_option_count
 from optionrl.apps.resume import check_resume_config, checkpoint_to_resume, merge_overrides
 from optionrl.apps.schema import ConfigError, check_ranges, register_schemas
-from optionrl.train.algorithms import check_policy_on_env
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.loggers import make_logger
 from optionrl.train.trainer import CHECKPOINT_SECTIONS, Trainer
@@ -83,7 +76,7 @@ def reconcile_resume(
     saved_overrides = state.get("overrides")
     if saved_overrides is not None and overrides is not None:
         overrides = merge_overrides(saved_overrides, overrides)
-        cfg = compose_config(overrides)
+        cfg = with_option_count(compose_config(overrides))
     check_resume_config(state["config"], OmegaConf.to_container(cfg, resolve=True), source)
     return cfg, overrides
 
@@ -95,6 +88,7 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, fl
     they are saved in the checkpoints, and on resume they are applied on top of the saved run's.
     """
     check_ranges(cfg)
+    cfg = with_option_count(cfg)
     run_dir = ensure_writable_dir(output_dir(cfg), "run_dir")
     resume_from = checkpoint_to_resume(cfg.resume, run_dir)
     state = load_checkpoint(resume_from, CHECKPOINT_SECTIONS) if resume_from else None
@@ -104,37 +98,29 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, fl
         cfg.run_dir = str(run_dir)
     torch.set_num_threads(int(cfg.torch_threads))
     seed_everything(int(cfg.seed))
-    n_options = n_options_of(cfg)
-    env = build_env(cfg.env, n_options=n_options, seed=int(cfg.seed))
-    eval_env = None
-    if cfg.eval.every:
-        eval_env = build_env(cfg.env, n_options=n_options, seed=int(cfg.seed) + 10_000)
-    algorithm = build_algorithm(cfg, env)
-    check_policy_on_env(env, algorithm.policy, cfg.env.get("action_key", "action"))
+    experiment = build_experiment(cfg)
     logger_state = None
     if state is not None and state["config"]["logger"]["backend"] == cfg.logger.backend:
         logger_state = state.get("logger")
     logger = make_logger(cfg.logger, run_dir, logger_state)
     trainer = Trainer(
-        env,
-        algorithm,
-        build_schedule(cfg),
-        train_settings(cfg),
+        experiment.env,
+        experiment.algorithm,
+        experiment.schedule,
+        experiment.settings,
         run_dir=run_dir,
-        eval_env=eval_env,
+        eval_env=experiment.eval_env,
         logger=logger,
         config=OmegaConf.to_container(cfg, resolve=True),
         overrides=None if overrides is None else list(overrides),
-        compat=compat_signature(cfg, env),
+        compat=experiment.compat,
     )
-    if state is not None:
-        trainer.load_state_dict(state, source=resume_from)
     try:
+        if state is not None:
+            trainer.load_state_dict(state, source=resume_from)
         return trainer.train()
     finally:
-        for e in (env, eval_env):
-            if e is not None and not e.is_closed:
-                e.close()
+        experiment.close()
 
 
 @hydra.main(config_path="pkg://optionrl.conf", config_name="train", version_base="1.3")

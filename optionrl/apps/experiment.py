@@ -1,0 +1,158 @@
+"""One experiment spine: a composed config -> env, eval env, algorithm, schedule, loop settings.
+
+:func:`build_experiment` is the only place that turns a training config into objects, for both
+apps and the examples; :func:`load_policy` rebuilds a checkpoint's policy the same way.
+
+The option table (:class:`~optionrl.apps.options.OptionTable`) is built once here and handed to
+the algorithm, the schedule and the checkpoint's compatibility record.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import EnvBase
+
+from optionrl.apps.builders import build_algorithm, build_env, build_schedule, compat_signature
+from optionrl.apps.options import OptionTable
+from optionrl.stages import StageSchedule
+from optionrl.train.algorithms import (
+    Algorithm,
+    check_env_matches,
+    check_policy_on_env,
+)
+from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+from optionrl.train.task_hooks import restore_task_state
+from optionrl.train.trainer import TrainSettings
+
+#: The eval env's seed is the run's seed plus this (its episodes differ from training's).
+EVAL_SEED_OFFSET = 10_000
+#: Checkpoint sections needed to rebuild a policy (:func:`load_policy`).
+CHECKPOINT_POLICY_SECTIONS = ("model", "config", "compat", "schedule", "env_task_state")
+#: ``TrainSettings`` field -> config key.
+SETTINGS_KEYS = {
+    "total_frames": "total_frames",
+    "frames_per_batch": "collector.frames_per_batch",
+    "epochs": "algo.epochs",
+    "minibatch_size": "algo.minibatch_size",
+    "max_grad_norm": "algo.max_grad_norm",
+    "reset_at_each_iter": "collector.reset_at_each_iter",
+    "max_iterations": "max_iterations",
+    "max_minutes": "max_minutes",
+    "stop_when": "stop_when",
+    "checkpoint_every": "checkpoint.every",
+    "keep_every": "checkpoint.keep_every",
+    "eval_every": "eval.every",
+    "eval_episodes": "eval.episodes",
+    "eval_max_steps": "eval.max_steps",
+    "progress_bar": "progress_bar",
+}
+
+
+@dataclass
+class Experiment:
+    """Everything a training run (or an evaluation) is made of."""
+
+    env: EnvBase
+    eval_env: EnvBase | None
+    algorithm: Algorithm
+    schedule: StageSchedule
+    settings: TrainSettings
+    options: OptionTable | None
+    compat: dict[str, Any]
+
+    def close(self) -> None:
+        for env in (self.env, self.eval_env):
+            if env is not None and not env.is_closed:
+                env.close()
+
+
+def train_settings(cfg: DictConfig) -> TrainSettings:
+    """The loop settings of ``cfg`` (:data:`SETTINGS_KEYS`)."""
+    values = {name: OmegaConf.select(cfg, key) for name, key in SETTINGS_KEYS.items()}
+    return TrainSettings(**values, eval_seed=int(cfg.seed) + EVAL_SEED_OFFSET)
+
+
+def build_experiment(
+    cfg: DictConfig,
+    *,
+    seed: int | None = None,
+    with_eval_env: bool | None = None,
+    expected: Mapping[str, Any] | None = None,
+) -> Experiment:
+    """Build env (seeded ``seed``, default ``cfg.seed``), the eval env (when
+    ``with_eval_env``, default: when ``eval.every`` > 0), algorithm, schedule and settings once;
+    check the policy on the env before returning. ``expected`` (a checkpoint's ``compat``)
+    checks the env's observation and action shapes before the networks are built."""
+    seed = int(cfg.seed) if seed is None else seed
+    options = OptionTable.from_config(cfg)
+    n_options = None if options is None else options.n_options
+    env = build_env(cfg.env, n_options=n_options, seed=seed)
+    if expected is not None:
+        check_env_matches(
+            env, expected["observation_shapes"], expected["action_shape"], expected["action_key"]
+        )
+    eval_env = None
+    if cfg.eval.every if with_eval_env is None else with_eval_env:
+        eval_env = build_env(cfg.env, n_options=n_options, seed=seed + EVAL_SEED_OFFSET)
+    algorithm = build_algorithm(cfg, env, options)
+    check_policy_on_env(env, algorithm.policy, cfg.env.get("action_key", "action"))
+    return Experiment(
+        env=env,
+        eval_env=eval_env,
+        algorithm=algorithm,
+        schedule=build_schedule(cfg, options),
+        settings=train_settings(cfg),
+        options=options,
+        compat=compat_signature(cfg, env, n_options),
+    )
+
+
+def load_policy(
+    checkpoint: str | Path,
+    env_overrides: Mapping[str, Any] | None = None,
+    *,
+    seed: int = 0,
+    restore_task: bool = True,
+) -> tuple[Experiment, dict[str, Any]]:
+    """``(experiment, checkpoint state)`` of a checkpoint file (:func:`experiment_from_state`)."""
+    path = Path(checkpoint)
+    state = load_checkpoint(path, CHECKPOINT_POLICY_SECTIONS)
+    return experiment_from_state(state, path, env_overrides, seed=seed, restore_task=restore_task)
+
+
+def experiment_from_state(
+    state: Mapping[str, Any],
+    source: str | Path,
+    env_overrides: Mapping[str, Any] | None = None,
+    *,
+    seed: int = 0,
+    restore_task: bool = True,
+) -> tuple[Experiment, dict[str, Any]]:
+    """The experiment of a loaded checkpoint (from ``source``): its env config merged with
+    ``env_overrides`` (seeded ``seed``), the weights, the stage (and its behaviour overrides)
+    and, if ``restore_task``, the env's task state (e.g. the curriculum level). The returned
+    state's ``config`` is the merged one."""
+    cfg = OmegaConf.create(state["config"])
+    if env_overrides:
+        cfg.env = OmegaConf.merge(cfg.env, env_overrides)
+    experiment = build_experiment(cfg, seed=seed, with_eval_env=False, expected=state["compat"])
+    try:
+        experiment.algorithm.model.load_state_dict(state["model"])
+        experiment.schedule.load_state_dict(state["schedule"])
+    except (RuntimeError, ValueError, KeyError) as err:
+        experiment.close()
+        raise CheckpointError(
+            f"checkpoint {source}: its weights or stage state do not fit the objects built from "
+            f"its own config ({err}); the file is incompatible with this optionrl version"
+        ) from err
+    if experiment.algorithm.agent is not None:
+        experiment.schedule.apply(experiment.algorithm.agent)
+    if restore_task:
+        restore_task_state(experiment.env, state["env_task_state"])
+    experiment.env.set_seed(seed)
+    return experiment, {**state, "config": OmegaConf.to_container(cfg, resolve=True)}
