@@ -7,6 +7,7 @@ Quick start (one PPOC iteration)::
     env = TransformedEnv(my_env, make_option_transforms(n_options))   # is_init + prev_option
     agent = build_option_agent(env.observation_spec, env.action_spec_unbatched, n_options)
     loss = PPOCLoss(agent, clip_epsilon=0.2, termination_margin=0.01)
+    loss.make_value_estimator(gamma=0.99, lmbda=0.95)   # not loss constructor args, as in TorchRL
     collector = Collector(env, agent.executor, frames_per_batch=2048, total_frames=...)
     for batch in collector:                      # [*B, T], time last
         loss.value_estimator(batch)              # OptionGAE: advantage, value_target, ...
@@ -18,18 +19,24 @@ Quick start (one PPOC iteration)::
 Stage overrides: ``agent.executor.fixed_option = i`` and ``agent.executor.termination_enabled =
 False`` change the behaviour (the estimator follows them); ``agent.set_trainable(part, False)``
 freezes ``"intra_option_policy"``, ``"termination"``, ``"option_policy"`` or ``"critic"``.
+Custom parts implement the protocols ``IntraOptionPart``, ``TerminationPart``,
+``OptionPolicyPart`` and ``CriticPart``. Every public name is listed in ``docs/api.md``.
 """
 
 from optionrl import keys
 from optionrl.modules import (
+    CriticPart,
     EpsilonGreedyOptionPolicy,
+    IntraOptionPart,
     IntraOptionPolicy,
     OptionAgent,
     OptionExecutor,
     OptionFeature,
+    OptionPolicyPart,
     OptionValueCritic,
     PolicyOverOptions,
     TerminationHead,
+    TerminationPart,
     build_option_agent,
     freeze,
 )
@@ -37,17 +44,21 @@ from optionrl.objectives import OptionCriticLoss, OptionGAE, PPOCLoss
 from optionrl.transforms import make_option_transforms
 
 __all__ = [
+    "CriticPart",
     "EpsilonGreedyOptionPolicy",
+    "IntraOptionPart",
     "IntraOptionPolicy",
     "OptionAgent",
     "OptionCriticLoss",
     "OptionExecutor",
     "OptionFeature",
     "OptionGAE",
+    "OptionPolicyPart",
     "OptionValueCritic",
     "PPOCLoss",
     "PolicyOverOptions",
     "TerminationHead",
+    "TerminationPart",
     "build_option_agent",
     "freeze",
     "keys",

@@ -3,6 +3,11 @@
 Every module and loss takes its keys as arguments (or through ``set_keys``); these are only the
 defaults, chosen to match TorchRL's names where TorchRL has one (``"action"``,
 ``"action_log_prob"``, ``"advantage"``, ``"value_target"``, ``"is_init"``).
+
+Examples:
+    >>> from optionrl import keys
+    >>> keys.PREV_OPTION, keys.OPTION, keys.OPTION_ADVANTAGE
+    ('prev_option', 'option', 'option_advantage')
 """
 
 OBSERVATION = "observation"

@@ -23,6 +23,19 @@ def make_option_transforms(
     Add it with ``TransformedEnv(env, make_option_transforms(K))`` or ``env.append_transform``;
     torchrl 0.15 fails to resolve specs when this Compose is nested inside another Compose given
     to ``TransformedEnv``.
+
+    Examples:
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> from optionrl import make_option_transforms
+        >>> transforms = make_option_transforms(3)
+        >>> [type(t).__name__ for t in transforms]
+        ['InitTracker', 'TensorDictPrimer']
+        >>> env = TransformedEnv(GymEnv("Pendulum-v1"), transforms)
+        >>> td = env.reset()
+        >>> td["prev_option"], td["is_init"]
+        (tensor(0), tensor([True]))
+        >>> env.observation_spec["prev_option"].space.n
+        3
     """
     if n_options < 1:
         raise ValueError(f"n_options must be >= 1, got {n_options}")

@@ -12,7 +12,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import ClipPPOLoss
 
 from optionrl.modules import PART_NAMES, build_option_agent
-from optionrl.objectives import PPOCLoss
+from optionrl.objectives import OptionGAE, PPOCLoss
 
 S, K, A = 3, 2, 3
 STATES = np.array([0, 1, 2, 2, 1])
@@ -325,8 +325,11 @@ def test_ppoc_computes_advantage_when_missing_and_validates_arguments():
         },
         batch_size=[1, 6],
     )
-    out = PPOCLoss(agent, gamma=0.9, lmbda=0.9)(td)
+    loss = PPOCLoss(agent).make_value_estimator(gamma=0.9, lmbda=0.9)
+    out = loss(td)
     assert torch.isfinite(out["loss_objective"])
+    with pytest.raises(TypeError, match=r"make_value_estimator\(gamma=\.\.\., lmbda=\.\.\.\)"):
+        PPOCLoss(agent, gamma=0.9, lmbda=0.9)
     with pytest.raises(ValueError, match="clip_epsilon"):
         PPOCLoss(agent, clip_epsilon=1.5)
     with pytest.raises(ValueError, match="option_policy_steps"):
@@ -355,3 +358,17 @@ def test_set_keys_renames_inputs_and_reaches_the_value_estimator():
     assert loss.value_estimator.tensor_keys.option_advantage == "adv_omega"
     with pytest.raises(ValueError, match="not an accepted"):
         loss.set_keys(optoin="w")
+
+
+def test_value_terms_are_built_once_and_shared_with_the_estimator():
+    from optionrl.objectives.value import OptionValueTerms
+
+    agent = tabular_agent(*_tables(7))
+    loss = PPOCLoss(agent, **COEFFS)
+    assert (loss.value_estimator.gamma, loss.value_estimator.lmbda) == (0.99, 0.95)
+    loss.make_value_estimator(gamma=0.9, lmbda=0.8)
+    loss.make_value_estimator(gamma=0.9, lmbda=0.8)
+    built = [m for m in loss.modules() if isinstance(m, OptionValueTerms)]
+    assert built == [loss.values] and loss.value_estimator.terms is loss.values
+    with pytest.raises(ValueError, match="value_terms"):
+        OptionGAE(gamma=0.9, lmbda=0.9, critic=agent.policy, value_terms=loss.values)

@@ -12,11 +12,12 @@ from optionrl.modules import build_option_agent
 from optionrl.objectives import OptionCriticLoss, PPOCLoss
 
 
-def _train(loss_cls, option_policy, iterations=12, **loss_kwargs):
+def _train(loss_cls, option_policy, iterations=12, value_kwargs=None, **loss_kwargs):
     torch.manual_seed(0)
     env = TransformedEnv(MatchBitEnv(), make_option_transforms(2))
     agent = build_option_agent(2, Categorical(2), 2, hidden=(32,), option_policy=option_policy)
     loss = loss_cls(agent, **loss_kwargs)
+    loss.make_value_estimator(**(value_kwargs or {}))
     optim = torch.optim.Adam(agent.parameters(), lr=1e-2)
     collector = Collector(env, agent.executor, frames_per_batch=256, total_frames=256 * iterations)
     rewards = []
@@ -36,12 +37,16 @@ def _train(loss_cls, option_policy, iterations=12, **loss_kwargs):
 
 @pytest.mark.slow
 def test_ppoc_learns_to_match_the_bit():
-    rewards = _train(PPOCLoss, "softmax", gamma=0.9, lmbda=0.95, entropy_coeff=0.001)
+    rewards = _train(
+        PPOCLoss, "softmax", value_kwargs=dict(gamma=0.9, lmbda=0.95), entropy_coeff=0.001
+    )
     assert sum(rewards[:3]) / 3 < 0.7
     assert sum(rewards[-3:]) / 3 > 0.9, rewards
 
 
 @pytest.mark.slow
 def test_option_critic_learns_to_match_the_bit():
-    rewards = _train(OptionCriticLoss, "epsilon_greedy", gamma=0.9, entropy_coeff=0.001)
+    rewards = _train(
+        OptionCriticLoss, "epsilon_greedy", value_kwargs=dict(gamma=0.9), entropy_coeff=0.001
+    )
     assert sum(rewards[-3:]) / 3 > 0.9, rewards

@@ -71,3 +71,19 @@ def test_option_critic_terms_move_only_their_part(term):
             p.grad is not None and p.grad.abs().sum() > 0 for p in agent.parameters_of(part)
         )
         assert moved == (part == TERM_TO_PART[term]), (term, part)
+
+
+def test_gamma_and_lmbda_go_to_make_value_estimator_only():
+    agent = build_option_agent(4, Bounded(-1, 1, shape=(2,)), 2, hidden=(8,))
+    for kwargs in (dict(gamma=0.9), dict(lmbda=1.0), dict(gamma=0.9, lmbda=1.0)):
+        with pytest.raises(TypeError, match=r"loss\.make_value_estimator\(gamma=\.\.\."):
+            OptionCriticLoss(agent, **kwargs)
+    loss = OptionCriticLoss(agent)
+    # the default estimator (built on first use) keeps A2OC's n-step returns
+    assert (loss.value_estimator.gamma, loss.value_estimator.lmbda) == (0.99, 1.0)
+    assert loss.value_estimator.state_value == "max"
+    loss.make_value_estimator(gamma=0.9, state_value="policy")
+    assert (loss.value_estimator.gamma, loss.value_estimator.lmbda) == (0.9, 1.0)
+    # one OptionValueTerms per loss, shared by the estimator whatever its V(s) rule
+    assert loss.value_estimator.terms is loss.values
+    assert loss.state_value == "max" and loss.value_estimator.state_value == "policy"

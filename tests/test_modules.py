@@ -12,6 +12,7 @@ from optionrl import make_option_transforms
 from optionrl.modules import (
     PART_NAMES,
     EpsilonGreedyOptionPolicy,
+    OptionAgent,
     OptionConditionedMLP,
     OptionEncoding,
     OptionExecutor,
@@ -234,3 +235,74 @@ def test_gumbel_max_sampler_has_the_categorical_law():
     # 4 sigma of a binomial proportion with n = 40000 is < 0.01
     torch.testing.assert_close(freq, probs, atol=0.01, rtol=0)
     assert freq[-1] == 0
+
+
+class _UniformOptionPolicy:
+    """A custom pi_Omega that implements OptionPolicyPart and nothing else."""
+
+    def __init__(self, n_options, observation_keys=("observation",)):
+        self.n_options = n_options
+        self.observation_keys = observation_keys
+
+    def dist(self, observations, option_values=None):
+        batch = observations[0].shape[:-1]
+        return torch.distributions.Categorical(logits=torch.zeros(*batch, self.n_options))
+
+
+class _NoKeysOptionPolicy:
+    """The same without ``observation_keys``: used to be read with getattr(..., [])."""
+
+    n_options = 3
+
+    def dist(self, observations, option_values=None):
+        raise AssertionError("never reached")
+
+
+def test_parts_are_checked_against_their_protocols_at_construction():
+    from optionrl import CriticPart, IntraOptionPart, OptionPolicyPart, TerminationPart
+    from optionrl.objectives import OptionGAE, PPOCLoss
+
+    agent = build_option_agent(4, Bounded(-1, 1, shape=(2,)), 3, hidden=(8,))
+    parts = dict(
+        policy=agent.policy,
+        termination=agent.termination,
+        option_policy=agent.option_policy,
+        critic=agent.critic,
+    )
+    for part, protocol in zip(
+        parts.values(),
+        (IntraOptionPart, TerminationPart, OptionPolicyPart, CriticPart),
+        strict=True,
+    ):
+        assert isinstance(part, protocol)
+    eps = EpsilonGreedyOptionPolicy(3)
+    assert isinstance(eps, OptionPolicyPart) and eps.observation_keys == []
+
+    bad = _NoKeysOptionPolicy()
+    assert not isinstance(bad, OptionPolicyPart)
+    message = r"option_policy: _NoKeysOptionPolicy does not implement OptionPolicyPart; missing: "
+    message += r"observation_keys"
+    with pytest.raises(TypeError, match=message):
+        OptionExecutor(agent.policy, agent.termination, bad)
+    with pytest.raises(TypeError, match=message):
+        OptionAgent(agent.policy, agent.termination, bad, agent.critic)
+    with pytest.raises(TypeError, match=message):
+        OptionGAE(
+            gamma=0.9,
+            lmbda=0.9,
+            critic=agent.critic,
+            termination=agent.termination,
+            option_policy=bad,
+        )
+    with pytest.raises(TypeError, match="termination: Linear does not implement TerminationPart"):
+        OptionExecutor(agent.policy, torch.nn.Linear(2, 2), agent.option_policy)
+    with pytest.raises(TypeError, match=r"policy: .* missing: .*get_dist"):
+        PPOCLoss(policy=agent.termination, **{k: v for k, v in parts.items() if k != "policy"})
+    with pytest.raises(TypeError, match="observation_keys must be a sequence of keys"):
+        OptionExecutor(agent.policy, agent.termination, _UniformOptionPolicy(3, "observation"))
+
+    # a custom part that implements the protocol (and nothing more) is enough to act
+    executor = OptionExecutor(agent.policy, agent.termination, _UniformOptionPolicy(3))
+    td = executor(_td())
+    assert td["option"].shape == (6,)
+    torch.testing.assert_close(td["option_log_prob"], torch.full((6,), -np.log(3.0)))

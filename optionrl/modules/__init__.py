@@ -1,5 +1,5 @@
 """Option-critic modules: networks, intra-option policy, termination, policies over options,
-option-value critic, option executor and the agent factory."""
+option-value critic, option executor, the agent factory and the parts' protocols."""
 
 from optionrl.modules.agent import PART_NAMES, OptionAgent, build_option_agent, freeze
 from optionrl.modules.critic import OptionValueCritic
@@ -13,11 +13,20 @@ from optionrl.modules.networks import (
     check_option_index,
 )
 from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
+from optionrl.modules.protocols import (
+    CriticPart,
+    IntraOptionPart,
+    OptionPolicyPart,
+    TerminationPart,
+    check_part,
+)
 from optionrl.modules.termination import TerminationHead
 
 __all__ = [
     "PART_NAMES",
+    "CriticPart",
     "EpsilonGreedyOptionPolicy",
+    "IntraOptionPart",
     "IntraOptionPolicy",
     "ObservationMLP",
     "OptionAgent",
@@ -25,10 +34,13 @@ __all__ = [
     "OptionEncoding",
     "OptionExecutor",
     "OptionFeature",
+    "OptionPolicyPart",
     "OptionValueCritic",
     "PolicyOverOptions",
     "TerminationHead",
+    "TerminationPart",
     "build_option_agent",
     "check_option_index",
+    "check_part",
     "freeze",
 ]

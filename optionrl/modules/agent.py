@@ -21,35 +21,83 @@ from optionrl.modules.executor import OptionExecutor
 from optionrl.modules.intra_option import Distribution, IntraOptionPolicy
 from optionrl.modules.networks import ObservationMLP, OptionConditionedMLP, Parameterisation
 from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
+from optionrl.modules.protocols import (
+    PART_PROTOCOLS,
+    CriticPart,
+    IntraOptionPart,
+    OptionPolicyPart,
+    TerminationPart,
+    check_part,
+)
 from optionrl.modules.termination import TerminationHead
 
 PART_NAMES: tuple[str, ...] = ("intra_option_policy", "termination", "option_policy", "critic")
 
 
 def freeze(module: nn.Module, trainable: bool = False) -> nn.Module:
-    """Set ``requires_grad = trainable`` on every parameter of ``module`` (default: freeze)."""
+    """Set ``requires_grad = trainable`` on every parameter of ``module`` (default: freeze).
+
+    Returns ``module``. ``agent.set_trainable(part, trainable)`` does this for a named part.
+
+    Examples:
+        >>> from torch import nn
+        >>> from optionrl import freeze
+        >>> net = freeze(nn.Linear(3, 2))
+        >>> [p.requires_grad for p in net.parameters()]
+        [False, False]
+        >>> [p.requires_grad for p in freeze(net, trainable=True).parameters()]
+        [True, True]
+    """
     for param in module.parameters():
         param.requires_grad_(trainable)
     return module
 
 
 class OptionAgent(nn.Module):
-    """Holds ``policy``, ``termination``, ``option_policy``, ``critic`` and ``executor``."""
+    """Holds ``policy``, ``termination``, ``option_policy``, ``critic`` and ``executor``.
+
+    Args:
+        policy, termination, option_policy, critic: the four parts pi(a|s,w), beta(s,w),
+            pi_Omega(w|s), Q_Omega(s,.); each must implement its protocol of
+            :mod:`optionrl.modules.protocols` (``TypeError`` otherwise).
+        executor: the acting :class:`OptionExecutor` (default: built over the four parts).
+
+    Usually built by :func:`build_option_agent`. The losses and :class:`OptionGAE` read the parts
+    from the agent, and the stage schedule freezes them by name (``PART_NAMES``).
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> from optionrl import OptionAgent, build_option_agent
+        >>> built = build_option_agent(3, Bounded(-1.0, 1.0, shape=(1,)), 2, hidden=(8,))
+        >>> agent = OptionAgent(built.policy, built.termination, built.option_policy, built.critic)
+        >>> agent.n_options, type(agent.executor).__name__
+        (2, 'OptionExecutor')
+        >>> agent.set_trainable("critic", False)
+        >>> any(p.requires_grad for p in agent.parameters_of("critic"))
+        False
+        >>> agent.part("intra_option_policy") is agent.policy
+        True
+    """
 
     def __init__(
         self,
-        policy: IntraOptionPolicy,
-        termination: TerminationHead,
-        option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy,
-        critic: OptionValueCritic,
+        policy: IntraOptionPart,
+        termination: TerminationPart,
+        option_policy: OptionPolicyPart,
+        critic: CriticPart,
         executor: OptionExecutor | None = None,
     ):
         super().__init__()
+        parts = (policy, termination, option_policy, critic)
+        for name, part in zip(PART_NAMES, parts, strict=True):
+            check_part(part, PART_PROTOCOLS[name], name)
         self.policy = policy
         self.termination = termination
         self.option_policy = option_policy
         self.critic = critic
-        self.executor = executor or OptionExecutor(policy, termination, option_policy, critic)
+        if executor is None:
+            executor = OptionExecutor(policy, termination, option_policy, critic)
+        self.executor = executor
         self.n_options = policy.n_options
 
     def part(self, name: str) -> nn.Module:
@@ -123,6 +171,20 @@ def build_option_agent(
         distribution: for continuous actions, ``"tanh_normal"`` (squashed into the spec bounds)
             or ``"normal"`` (the environment clips).
         option_policy: ``"softmax"`` (PPOC) or ``"epsilon_greedy"`` over Q_Omega (option-critic).
+
+    Examples:
+        >>> from torchrl.data import Bounded, Categorical, Composite, Unbounded
+        >>> from optionrl import build_option_agent
+        >>> agent = build_option_agent(3, Bounded(-2.0, 2.0, shape=(1,)), 4, hidden=(8,))
+        >>> agent.n_options, agent.policy.distribution, type(agent.option_policy).__name__
+        (4, 'tanh_normal', 'PolicyOverOptions')
+        >>> spec = Composite(observation=Unbounded(shape=(3,)), goal=Unbounded(shape=(2,)))
+        >>> agent = build_option_agent(
+        ...     spec, Categorical(5), 2, hidden=(8,), observation_keys=("observation", "goal"),
+        ...     option_policy="epsilon_greedy",
+        ... )
+        >>> agent.policy.distribution, agent.critic.observation_keys, agent.option_policy.epsilon
+        ('categorical', ['observation', 'goal'], 0.05)
     """
     if n_options < 1:
         raise ValueError(f"n_options must be >= 1, got {n_options}")

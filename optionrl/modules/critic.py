@@ -12,7 +12,23 @@ from optionrl.modules.networks import ObservationMLP
 
 
 class OptionValueCritic(TensorDictModule):
-    """Writes ``out_key`` = Q_Omega(s, .), shape [*B, n_options], from an ObservationMLP."""
+    """Writes ``out_key`` = Q_Omega(s, .), shape [*B, n_options], from an ObservationMLP.
+
+    Q_Omega(s, w) is the option-value function of Bacon et al. 2017 (eq. 1); all K values come
+    from one network. ``values(observations)`` is the tensor-level form (:class:`CriticPart`).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from optionrl import OptionValueCritic
+        >>> from optionrl.modules import ObservationMLP
+        >>> critic = OptionValueCritic(ObservationMLP(3, 4, hidden=(8,)), 4)
+        >>> td = critic(TensorDict(observation=torch.zeros(5, 3), batch_size=[5]))
+        >>> td["option_values"].shape
+        torch.Size([5, 4])
+        >>> torch.equal(critic.values([torch.zeros(5, 3)]), td["option_values"])
+        True
+    """
 
     def __init__(
         self,

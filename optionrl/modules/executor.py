@@ -26,11 +26,15 @@ from tensordict import TensorDictBase
 from tensordict.nn import InteractionType, TensorDictModuleBase, interaction_type
 
 from optionrl import keys
-from optionrl.modules.critic import OptionValueCritic
-from optionrl.modules.intra_option import IntraOptionPolicy
 from optionrl.modules.networks import check_option_index
-from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
-from optionrl.modules.termination import TerminationHead
+from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy
+from optionrl.modules.protocols import (
+    CriticPart,
+    IntraOptionPart,
+    OptionPolicyPart,
+    TerminationPart,
+    check_part,
+)
 
 _DETERMINISTIC = (InteractionType.DETERMINISTIC, InteractionType.MODE, InteractionType.MEAN)
 
@@ -62,14 +66,44 @@ class OptionExecutor(TensorDictModuleBase):
     critic on every step to write ``option_values``; a softmax pi_Omega does not need them, and
     skipping that network pass makes PPOC's acting step ~10% cheaper
     (``python -m optionrl.objectives.benchmark``).
+
+    The parts are used through their tensor-level interface (:mod:`optionrl.modules.protocols`);
+    a part that lacks a member raises ``TypeError`` here, at construction.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from optionrl import OptionExecutor, build_option_agent
+        >>> agent = build_option_agent(3, Bounded(-1.0, 1.0, shape=(1,)), 2, hidden=(8,))
+        >>> executor = OptionExecutor(agent.policy, agent.termination, agent.option_policy)
+        >>> executor.termination_enabled = False  # beta = 0: an option runs until is_init
+        >>> td = TensorDict(
+        ...     observation=torch.zeros(4, 3),
+        ...     prev_option=torch.tensor([1, 1, 0, 0]),
+        ...     is_init=torch.tensor([[True], [False], [False], [False]]),
+        ...     batch_size=[4],
+        ... )
+        >>> td = executor(td)
+        >>> td["option"][1:].tolist(), td["termination"].tolist()  # w_t = w_{t-1} off is_init
+        ([1, 0, 0], [False, False, False, False])
+        >>> td["action"].shape, torch.equal(td["next", "prev_option"], td["option"])
+        (torch.Size([4, 1]), True)
+        >>> executor.fixed_option = 1  # e.g. stage 1 of the paper's schedule
+        >>> executor(td)["option"].tolist()
+        [1, 1, 1, 1]
+        >>> OptionExecutor(agent.policy, object(), agent.option_policy)
+        Traceback (most recent call last):
+        ...
+        TypeError: termination: object does not implement TerminationPart; missing: ...
     """
 
     def __init__(
         self,
-        policy: IntraOptionPolicy,
-        termination: TerminationHead,
-        option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy,
-        critic: OptionValueCritic | None = None,
+        policy: IntraOptionPart,
+        termination: TerminationPart,
+        option_policy: OptionPolicyPart,
+        critic: CriticPart | None = None,
         *,
         prev_option_key: str = keys.PREV_OPTION,
         option_key: str = keys.OPTION,
@@ -81,8 +115,16 @@ class OptionExecutor(TensorDictModuleBase):
         write_option_values: bool | None = None,
     ):
         super().__init__()
+        check_part(policy, IntraOptionPart, "policy")
+        check_part(termination, TerminationPart, "termination")
+        check_part(option_policy, OptionPolicyPart, "option_policy")
+        if critic is not None:
+            check_part(critic, CriticPart, "critic")
         n_options = policy.n_options
-        for name, module in (("termination", termination), ("option_policy", option_policy)):
+        named = [("termination", termination), ("option_policy", option_policy)]
+        if critic is not None:
+            named.append(("critic", critic))
+        for name, module in named:
             if module.n_options != n_options:
                 raise ValueError(
                     f"{name} has n_options={module.n_options}, the intra-option policy has "
@@ -117,7 +159,7 @@ class OptionExecutor(TensorDictModuleBase):
         self.write_option_values = bool(write_option_values)
         self._fixed_option: int | None = None
         self.termination_enabled = True
-        obs_keys = [*termination.observation_keys, *getattr(option_policy, "observation_keys", [])]
+        obs_keys = [*termination.observation_keys, *option_policy.observation_keys]
         obs_keys += [k for k in policy.in_keys if k != option_key]
         if self.write_option_values:
             obs_keys += critic.observation_keys
@@ -175,8 +217,7 @@ class OptionExecutor(TensorDictModuleBase):
             option = torch.full_like(prev, self._fixed_option)
             option_log_prob = torch.zeros_like(beta)
         else:
-            option_keys = getattr(self.option_policy, "observation_keys", [])
-            option_obs = [tensordict.get(k) for k in option_keys]
+            option_obs = [tensordict.get(k) for k in self.option_policy.observation_keys]
             dist = self.option_policy.dist(option_obs, q)
             drawn = dist.mode if deterministic else sample_categorical(dist.logits)
             option = torch.where(is_init | terminate, drawn, prev)

@@ -17,6 +17,15 @@ class OptionFeature(TensorDictModuleBase):
 
     Append it to the executor (``TensorDictSequential(executor, OptionFeature(kf_values,
     out_key="kf"))``) so the environment receives the option's physical parameter.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from optionrl import OptionFeature
+        >>> feature = OptionFeature([0.5, 1.0, 2.0], out_key="kf")
+        >>> td = TensorDict(option=torch.tensor([2, 0, 1]), batch_size=[3])
+        >>> feature(td)["kf"].tolist()
+        [2.0, 0.5, 1.0]
     """
 
     def __init__(

@@ -57,6 +57,19 @@ class IntraOptionPolicy(ProbabilisticTensorDictSequential):
         in_keys: observation keys, concatenated in this order.
         option_key: key of w_t (default ``"option"``).
         action_low, action_high: bounds for ``"tanh_normal"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from optionrl import IntraOptionPolicy
+        >>> from optionrl.modules import OptionConditionedMLP
+        >>> net = OptionConditionedMLP(3, 2, 4, hidden=(8,))  # obs_dim 3, K = 2, 2 x action_dim
+        >>> policy = IntraOptionPolicy(net, action_low=-2.0, action_high=2.0)
+        >>> td = TensorDict(observation=torch.zeros(5, 3), option=torch.tensor([0, 1, 1, 0, 1]),
+        ...                 batch_size=[5])
+        >>> td = policy(td)
+        >>> td["action"].shape, td["action_log_prob"].shape, bool(td["action"].abs().max() <= 2)
+        (torch.Size([5, 2]), torch.Size([5]), True)
     """
 
     def __init__(

@@ -22,7 +22,20 @@ from optionrl.modules.networks import ObservationMLP
 
 
 class PolicyOverOptions(TensorDictModule):
-    """Writes ``out_key`` = logits of pi_Omega(. | s) from an :class:`ObservationMLP`."""
+    """Writes ``out_key`` = logits of pi_Omega(. | s) from an :class:`ObservationMLP`.
+
+    pi_Omega(w | s) = softmax(g(s))_w, the policy over options PPOC trains (Klissarov et al.
+    2017). ``dist(observations)`` is the tensor-level form (:class:`OptionPolicyPart`).
+
+    Examples:
+        >>> import torch
+        >>> from optionrl import PolicyOverOptions
+        >>> from optionrl.modules import ObservationMLP
+        >>> policy = PolicyOverOptions(ObservationMLP(3, 4, hidden=(8,)), 4)
+        >>> dist = policy.dist([torch.zeros(5, 3)])
+        >>> dist.probs.shape, torch.allclose(dist.probs.sum(-1), torch.ones(5))
+        (torch.Size([5, 4]), True)
+    """
 
     def __init__(
         self,
@@ -56,7 +69,18 @@ class EpsilonGreedyOptionPolicy(TensorDictModuleBase):
     """pi_Omega(w | s) = eps / K + (1 - eps) 1[w = argmax Q(s, .)] (no parameters of its own).
 
     As a TensorDict module it reads ``option_values`` (Q_Omega(s, .), written by the critic) and
-    writes their greedy-mixture probabilities to ``out_key``.
+    writes their greedy-mixture probabilities to ``out_key``. This is the policy over options of
+    the classic option-critic (Bacon et al. 2017), trained by :class:`OptionCriticLoss` through Q.
+
+    Examples:
+        >>> import torch
+        >>> from optionrl import EpsilonGreedyOptionPolicy
+        >>> policy = EpsilonGreedyOptionPolicy(4, epsilon=0.2)
+        >>> q = torch.tensor([[0.0, 3.0, 1.0, -1.0]])
+        >>> policy.probs(q)
+        tensor([[0.0500, 0.8500, 0.0500, 0.0500]])
+        >>> policy.dist([], q).mode.tolist()
+        [1]
     """
 
     def __init__(
@@ -72,6 +96,8 @@ class EpsilonGreedyOptionPolicy(TensorDictModuleBase):
             raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
         self.n_options = n_options
         self.epsilon = epsilon
+        #: pi_Omega reads no observation: only Q_Omega(s, .), passed to ``dist``.
+        self.observation_keys: list[str] = []
         self.in_keys = [option_values_key]
         self.out_keys = [out_key]
 

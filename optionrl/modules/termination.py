@@ -31,7 +31,24 @@ class _SigmoidScalar(nn.Module):
 
 
 class TerminationHead(TensorDictModule):
-    """Writes ``out_key`` = beta(s, w) with w read from ``option_key`` (default w_{t-1})."""
+    """Writes ``out_key`` = beta(s, w) with w read from ``option_key`` (default w_{t-1}).
+
+    ``prob(observations, option)`` is the tensor-level form (:class:`TerminationPart`).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from optionrl import TerminationHead
+        >>> from optionrl.modules import OptionConditionedMLP
+        >>> head = TerminationHead(OptionConditionedMLP(3, 2, 1, hidden=(8,)))
+        >>> td = TensorDict(observation=torch.zeros(4, 3), prev_option=torch.tensor([0, 1, 0, 1]),
+        ...                 batch_size=[4])
+        >>> beta = head(td)["termination_prob"]
+        >>> beta.shape, bool(((beta > 0) & (beta < 1)).all())
+        (torch.Size([4]), True)
+        >>> torch.equal(head.prob([td["observation"]], td["prev_option"]), beta)
+        True
+    """
 
     def __init__(
         self,

@@ -7,11 +7,17 @@ a_t ``action``, ``is_init`` the first step of an episode. Terms shared by PPOC a
 * termination: c_beta * mean_{t: not is_init} beta(s_t, w_{t-1}) (Q(s_t, w_{t-1}) - V(s_t) + xi)
   (Bacon et al. 2017, termination gradient theorem; margin xi as in Harb et al. 2018);
 * entropy:     -c_H * mean_t H(pi(. | s_t, w_t)).
+
+As in TorchRL, the discount and the GAE lambda are not constructor arguments: the losses build
+their :class:`OptionGAE` with ``loss.make_value_estimator(gamma=..., lmbda=...)`` (or on first use
+with ``default_value_hyperparams``). Q, beta and pi_Omega at explicit states come from one
+:class:`OptionValueTerms`, built in the constructor and shared with that estimator.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -20,19 +26,34 @@ from torchrl.objectives.utils import distance_loss
 
 from optionrl import keys
 from optionrl.modules.agent import OptionAgent
-from optionrl.modules.critic import OptionValueCritic
-from optionrl.modules.intra_option import IntraOptionPolicy
-from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
-from optionrl.modules.termination import TerminationHead
+from optionrl.modules.protocols import (
+    CriticPart,
+    IntraOptionPart,
+    OptionPolicyPart,
+    TerminationPart,
+    check_part,
+)
 from optionrl.objectives import terms
 from optionrl.objectives.value import (
     OptionGAE,
     OptionValueTerms,
     StateValueMode,
+    check_state_value_mode,
     gather_option,
 )
 
 LOSS_CRITIC_TYPES: tuple[str, ...] = ("l1", "l2", "smooth_l1")
+
+
+def reject_ctor_value_hyperparams(loss_name: str, gamma: object, lmbda: object) -> None:
+    """TorchRL's rule: gamma / lmbda go to ``make_value_estimator``, not to the loss."""
+    given = [name for name, value in (("gamma", gamma), ("lmbda", lmbda)) if value is not None]
+    if given:
+        raise TypeError(
+            f"{loss_name} does not take {' / '.join(given)} in its constructor (as TorchRL's "
+            f"losses, e.g. ClipPPOLoss, refuse them); configure the option-aware GAE with "
+            f"loss.make_value_estimator(gamma=..., lmbda=...)"
+        )
 
 
 class OptionLossBase(LossModule):
@@ -58,16 +79,18 @@ class OptionLossBase(LossModule):
 
     default_keys = _AcceptedKeys
     default_value_estimator = "option_gae"
+    #: OptionGAE hyperparameters when ``make_value_estimator`` does not set them.
+    default_value_hyperparams: ClassVar[dict[str, float]] = {"gamma": 0.99, "lmbda": 0.95}
     _value_estimator_keys = tuple(OptionGAE._AcceptedKeys.__dataclass_fields__)
 
     def __init__(
         self,
         agent: OptionAgent | None,
         *,
-        policy: IntraOptionPolicy | None,
-        termination: TerminationHead | None,
-        option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy | None,
-        critic: OptionValueCritic | None,
+        policy: IntraOptionPart | None,
+        termination: TerminationPart | None,
+        option_policy: OptionPolicyPart | None,
+        critic: CriticPart | None,
         entropy_coeff: float,
         critic_coeff: float,
         termination_coeff: float,
@@ -75,9 +98,10 @@ class OptionLossBase(LossModule):
         loss_critic_type: str,
         normalize_advantage: bool,
         state_value: StateValueMode,
-        gamma: float,
-        lmbda: float,
+        gamma: None = None,
+        lmbda: None = None,
     ):
+        reject_ctor_value_hyperparams(type(self).__name__, gamma, lmbda)
         super().__init__()
         if agent is not None:
             given = [p for p in (policy, termination, option_policy, critic) if p is not None]
@@ -90,6 +114,8 @@ class OptionLossBase(LossModule):
                 "an option loss needs policy, termination, option_policy and critic "
                 "(or an OptionAgent holding them)"
             )
+        check_part(policy, IntraOptionPart, "policy")
+        check_state_value_mode(state_value)
         if loss_critic_type not in LOSS_CRITIC_TYPES:
             raise ValueError(
                 f"loss_critic_type must be one of {LOSS_CRITIC_TYPES}, got {loss_critic_type!r}"
@@ -100,7 +126,7 @@ class OptionLossBase(LossModule):
         self.termination = termination
         self.option_policy = option_policy
         self.critic = critic
-        self.values = OptionValueTerms(critic, termination, option_policy, state_value)
+        self.values = OptionValueTerms(critic, termination, option_policy)
         self.entropy_coeff = entropy_coeff
         self.critic_coeff = critic_coeff
         self.termination_coeff = termination_coeff
@@ -108,23 +134,40 @@ class OptionLossBase(LossModule):
         self.loss_critic_type = loss_critic_type
         self.normalize_advantage = normalize_advantage
         self.state_value = state_value
-        self.gamma = gamma
-        self.lmbda = lmbda
 
     # -- value estimator -------------------------------------------------------------------
     def make_value_estimator(self, value_type=None, **hyperparams) -> OptionLossBase:
-        """Build the :class:`OptionGAE` estimator (``gamma``/``lmbda`` override the ctor)."""
+        """Build the :class:`OptionGAE` estimator used when the input has no advantage.
+
+        Args:
+            value_type: ``None`` or ``"option_gae"`` (the only estimator of option losses).
+            gamma, lmbda: discount and GAE lambda (default ``default_value_hyperparams``).
+            state_value: V(s) rule of the targets (default: the loss's ``state_value``).
+            behaviour: the acting executor whose stage overrides the targets follow (default:
+                ``agent.executor`` when the loss was built from an agent).
+
+        The estimator shares the loss's :class:`OptionValueTerms` and tensordict keys.
+
+        Examples:
+            >>> from torchrl.data import Bounded
+            >>> from optionrl import PPOCLoss, build_option_agent
+            >>> agent = build_option_agent(3, Bounded(-1.0, 1.0, shape=(1,)), 2, hidden=(8,))
+            >>> loss = PPOCLoss(agent).make_value_estimator(gamma=0.9, lmbda=0.8)
+            >>> loss.value_estimator.gamma, loss.value_estimator.lmbda
+            (0.9, 0.8)
+            >>> loss.value_estimator.terms is loss.values
+            True
+        """
         if value_type not in (None, self.default_value_estimator):
             raise ValueError(
                 f"option losses use OptionGAE; value_type={value_type!r} is not supported"
             )
         hyperparams.pop("device", None)
+        defaults = self.default_value_hyperparams
         self._value_estimator = OptionGAE(
-            gamma=hyperparams.pop("gamma", self.gamma),
-            lmbda=hyperparams.pop("lmbda", self.lmbda),
-            critic=self.critic,
-            termination=self.termination,
-            option_policy=self.option_policy,
+            gamma=hyperparams.pop("gamma", defaults["gamma"]),
+            lmbda=hyperparams.pop("lmbda", defaults["lmbda"]),
+            value_terms=self.values,
             state_value=hyperparams.pop("state_value", self.state_value),
             behaviour=hyperparams.pop("behaviour", self.behaviour),
         )

@@ -13,25 +13,37 @@ Loss terms (scalars in the output TensorDict; their sum is the total loss):
 
 The policy over options is epsilon-greedy over Q_Omega (no parameters); a softmax policy over
 options is accepted for V(s) but not trained by this loss (use :class:`PPOCLoss` for that).
+
+References: P.-L. Bacon, J. Harb, D. Precup, "The Option-Critic Architecture", AAAI 2017
+(arXiv:1609.05140); J. Harb, P.-L. Bacon, M. Klissarov, D. Precup, "When Waiting is Not an
+Option: Learning Options with a Deliberation Cost", AAAI 2018 (arXiv:1709.04571).
 """
 
 from __future__ import annotations
+
+from typing import ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 
 from optionrl.modules.agent import OptionAgent
-from optionrl.modules.critic import OptionValueCritic
-from optionrl.modules.intra_option import IntraOptionPolicy
-from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
-from optionrl.modules.termination import TerminationHead
+from optionrl.modules.protocols import (
+    CriticPart,
+    IntraOptionPart,
+    OptionPolicyPart,
+    TerminationPart,
+)
 from optionrl.objectives import terms
 from optionrl.objectives.base import OptionLossBase
 from optionrl.objectives.value import StateValueMode
 
 
 class OptionCriticLoss(OptionLossBase):
-    """A2OC-style option-critic loss; see the module docstring for every term.
+    """A2OC-style option-critic loss (Bacon et al. 2017); see the module docstring for every term.
+
+    The intra-option policy gradient theorem gives L = mean_t -log pi(a_t | s_t, w_t) A_t and the
+    termination gradient theorem gives c_beta mean_t beta(s_t, w_{t-1}) (Q(s_t, w_{t-1}) - V(s_t)
+    + xi), with Q, V held constant.
 
     Args:
         agent: an :class:`OptionAgent` (or pass ``policy``, ``termination``, ``option_policy``,
@@ -40,18 +52,42 @@ class OptionCriticLoss(OptionLossBase):
         termination_margin: xi, the deliberation cost.
         loss_critic_type: ``"l2"`` (default), ``"smooth_l1"`` or ``"l1"``.
         state_value: V(s) = max_w Q(s, w) (``"max"``, default) or E_{pi_Omega} Q (``"policy"``).
-        gamma, lmbda: for the default :class:`OptionGAE` (``lmbda=1`` gives A2OC's n-step
-            returns); built from an agent it honours ``agent.executor``'s stage overrides.
+        gamma, lmbda: not accepted (``TypeError``), as in TorchRL: call
+            ``loss.make_value_estimator(gamma=..., lmbda=...)`` to configure the
+            :class:`OptionGAE` (default gamma 0.99, ``lmbda=1``: A2OC's n-step returns); built
+            from an agent it honours ``agent.executor``'s stage overrides.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> from optionrl import OptionCriticLoss, build_option_agent, make_option_transforms
+        >>> _ = torch.manual_seed(0)
+        >>> env = TransformedEnv(GymEnv("Pendulum-v1"), make_option_transforms(2))
+        >>> agent = build_option_agent(env.observation_spec, env.action_spec_unbatched, 2,
+        ...                            hidden=(8,), option_policy="epsilon_greedy")
+        >>> loss = OptionCriticLoss(agent).make_value_estimator(gamma=0.99, lmbda=1.0)
+        >>> with torch.no_grad():  # as in a Collector: the stored actions carry no graph
+        ...     batch = loss.value_estimator(env.rollout(8, agent.executor))
+        >>> out = loss(batch)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_critic', 'loss_entropy', 'loss_objective', 'loss_termination']
+        >>> sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        >>> OptionCriticLoss(agent, lmbda=1.0)
+        Traceback (most recent call last):
+        ...
+        TypeError: OptionCriticLoss does not take lmbda in its constructor ...
     """
+
+    default_value_hyperparams: ClassVar[dict[str, float]] = {"gamma": 0.99, "lmbda": 1.0}
 
     def __init__(
         self,
         agent: OptionAgent | None = None,
         *,
-        policy: IntraOptionPolicy | None = None,
-        termination: TerminationHead | None = None,
-        option_policy: EpsilonGreedyOptionPolicy | PolicyOverOptions | None = None,
-        critic: OptionValueCritic | None = None,
+        policy: IntraOptionPart | None = None,
+        termination: TerminationPart | None = None,
+        option_policy: OptionPolicyPart | None = None,
+        critic: CriticPart | None = None,
         entropy_coeff: float = 0.01,
         critic_coeff: float = 0.5,
         termination_coeff: float = 1.0,
@@ -59,8 +95,8 @@ class OptionCriticLoss(OptionLossBase):
         loss_critic_type: str = "l2",
         normalize_advantage: bool = False,
         state_value: StateValueMode = "max",
-        gamma: float = 0.99,
-        lmbda: float = 1.0,
+        gamma: None = None,
+        lmbda: None = None,
     ):
         super().__init__(
             agent,
@@ -89,7 +125,7 @@ class OptionCriticLoss(OptionLossBase):
         self._entropy_terms(dist, out)
         q = self.values.q_values(tensordict)
         with torch.no_grad():
-            v = self.values.v_value(tensordict, q.detach())
+            v = self.values.v_value(tensordict, q, self.state_value)
         self._critic_terms(tensordict, q, out)
         self._termination_terms(tensordict, q, v, out)
         return out

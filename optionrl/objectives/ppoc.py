@@ -17,6 +17,9 @@ Loss terms, each a scalar entry of the output TensorDict (their sum is the total
 M (``option_policy_steps``): ``"switch"`` (default) keeps only the steps where w_t was actually
 drawn from pi_Omega (``is_init`` or ``termination``), the on-policy choice: elsewhere w_t = w_{t-1}
 whatever pi_Omega says. ``"all"`` uses every step (as in some public PPOC code).
+
+Reference: M. Klissarov, P.-L. Bacon, J. Harb, D. Precup, "Learnings Options End-to-End for
+Continuous Action Tasks", NIPS 2017 Hierarchical RL workshop (arXiv:1712.00004).
 """
 
 from __future__ import annotations
@@ -27,10 +30,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from optionrl.modules.agent import OptionAgent
-from optionrl.modules.critic import OptionValueCritic
-from optionrl.modules.intra_option import IntraOptionPolicy
 from optionrl.modules.option_policy import PolicyOverOptions
-from optionrl.modules.termination import TerminationHead
+from optionrl.modules.protocols import CriticPart, IntraOptionPart, TerminationPart
 from optionrl.objectives import terms
 from optionrl.objectives.base import OptionLossBase
 from optionrl.objectives.value import StateValueMode, state_value
@@ -39,7 +40,12 @@ OptionPolicySteps = Literal["switch", "all"]
 
 
 class PPOCLoss(OptionLossBase):
-    """PPOC loss; see the module docstring for every term.
+    """PPOC loss (Klissarov et al. 2017); see the module docstring for every term.
+
+    The intra-option term is PPO's clipped surrogate on the option-conditioned advantage,
+    L = mean_t -min(rho_t A_t, clip(rho_t, 1 - eps, 1 + eps) A_t), and the policy over options
+    gets the same clipped surrogate on A^Omega_t = Q(s_t, w_t) - V(s_t); with one option PPOC is
+    exactly TorchRL's ``ClipPPOLoss`` (``tests/test_losses.py``).
 
     Args:
         agent: an :class:`OptionAgent` (or pass ``policy``, ``termination``, ``option_policy``,
@@ -53,18 +59,45 @@ class PPOCLoss(OptionLossBase):
         loss_critic_type: ``"smooth_l1"`` (TorchRL's PPO default), ``"l2"`` or ``"l1"``.
         normalize_advantage: standardise A_t over the batch (as TorchRL's PPO).
         state_value: V(s) = E_{pi_Omega} Q (``"policy"``) or max_w Q (``"max"``).
-        gamma, lmbda: for the default :class:`OptionGAE`, used when the input has no advantage;
-            built from an agent it honours ``agent.executor``'s stage overrides.
+        gamma, lmbda: not accepted (``TypeError``), as in TorchRL: call
+            ``loss.make_value_estimator(gamma=..., lmbda=...)`` to configure the
+            :class:`OptionGAE` used when the input has no advantage (default gamma 0.99,
+            lmbda 0.95); built from an agent it honours ``agent.executor``'s stage overrides.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> from optionrl import PPOCLoss, build_option_agent, make_option_transforms
+        >>> _ = torch.manual_seed(0)
+        >>> env = TransformedEnv(GymEnv("Pendulum-v1"), make_option_transforms(2))
+        >>> agent = build_option_agent(env.observation_spec, env.action_spec_unbatched, 2,
+        ...                            hidden=(8,))
+        >>> loss = PPOCLoss(agent, clip_epsilon=0.2, termination_margin=0.01)
+        >>> loss = loss.make_value_estimator(gamma=0.99, lmbda=0.95)
+        >>> with torch.no_grad():  # as in a Collector: the stored actions carry no graph
+        ...     batch = env.rollout(8, agent.executor)
+        >>> batch = loss.value_estimator(batch)  # advantage, value_target, option_advantage
+        >>> out = loss(batch)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_critic', 'loss_entropy', 'loss_objective', 'loss_option_entropy',
+         'loss_option_policy', 'loss_termination']
+        >>> sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        >>> out["clip_fraction"].item()  # the batch was just collected: rho = 1
+        0.0
+        >>> PPOCLoss(agent, gamma=0.9)
+        Traceback (most recent call last):
+        ...
+        TypeError: PPOCLoss does not take gamma in its constructor ...
     """
 
     def __init__(
         self,
         agent: OptionAgent | None = None,
         *,
-        policy: IntraOptionPolicy | None = None,
-        termination: TerminationHead | None = None,
+        policy: IntraOptionPart | None = None,
+        termination: TerminationPart | None = None,
         option_policy: PolicyOverOptions | None = None,
-        critic: OptionValueCritic | None = None,
+        critic: CriticPart | None = None,
         clip_epsilon: float = 0.2,
         entropy_coeff: float = 0.01,
         option_entropy_coeff: float = 0.01,
@@ -77,8 +110,8 @@ class PPOCLoss(OptionLossBase):
         loss_critic_type: str = "smooth_l1",
         normalize_advantage: bool = False,
         state_value: StateValueMode = "policy",
-        gamma: float = 0.99,
-        lmbda: float = 0.95,
+        gamma: None = None,
+        lmbda: None = None,
     ):
         super().__init__(
             agent,

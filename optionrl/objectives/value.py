@@ -39,10 +39,8 @@ from torchrl.objectives.value.functional import (
 
 from optionrl import keys
 from optionrl.modules.agent import OptionAgent
-from optionrl.modules.critic import OptionValueCritic
 from optionrl.modules.executor import OptionExecutor
-from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
-from optionrl.modules.termination import TerminationHead
+from optionrl.modules.protocols import CriticPart, OptionPolicyPart, TerminationPart, check_part
 
 StateValueMode = Literal["policy", "max"]
 STATE_VALUE_MODES: tuple[str, ...] = ("policy", "max")
@@ -51,6 +49,12 @@ STATE_VALUE_MODES: tuple[str, ...] = ("policy", "max")
 def gather_option(values: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
     """values[..., w] for values [*B, K] and option [*B] -> [*B]."""
     return values.gather(-1, option.unsqueeze(-1)).squeeze(-1)
+
+
+def check_state_value_mode(mode: str) -> None:
+    """Raise ``ValueError`` unless ``mode`` is one of ``STATE_VALUE_MODES``."""
+    if mode not in STATE_VALUE_MODES:
+        raise ValueError(f"state_value must be one of {STATE_VALUE_MODES}, got {mode!r}")
 
 
 def state_value(q: torch.Tensor, probs: torch.Tensor, mode: StateValueMode) -> torch.Tensor:
@@ -67,24 +71,25 @@ def observations(tensordict: TensorDictBase, obs_keys: Sequence[str]) -> list[to
 
 
 class OptionValueTerms(nn.Module):
-    """Q(s,.), beta(s, w), pi_Omega(.|s) and V(s) from the agent's networks at explicit states."""
+    """Q(s,.), beta(s, w), pi_Omega(.|s) and V(s) from the agent's networks at explicit states.
+
+    Built once per loss and shared with that loss's :class:`OptionGAE` (``value_terms=``); it
+    holds no configuration, so the V(s) rule is an argument of :meth:`v_value`.
+    """
 
     def __init__(
         self,
-        critic: OptionValueCritic,
-        termination: TerminationHead,
-        option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy,
-        state_value_mode: StateValueMode = "policy",
+        critic: CriticPart,
+        termination: TerminationPart,
+        option_policy: OptionPolicyPart,
     ):
         super().__init__()
-        if state_value_mode not in STATE_VALUE_MODES:
-            raise ValueError(
-                f"state_value must be one of {STATE_VALUE_MODES}, got {state_value_mode!r}"
-            )
+        check_part(critic, CriticPart, "critic")
+        check_part(termination, TerminationPart, "termination")
+        check_part(option_policy, OptionPolicyPart, "option_policy")
         self.critic = critic
         self.termination = termination
         self.option_policy = option_policy
-        self.state_value_mode = state_value_mode
 
     def q_values(self, tensordict: TensorDictBase) -> torch.Tensor:
         return self.critic.values(observations(tensordict, self.critic.observation_keys))
@@ -97,17 +102,25 @@ class OptionValueTerms(nn.Module):
     def option_dist(
         self, tensordict: TensorDictBase, q: torch.Tensor | None
     ) -> torch.distributions.Categorical:
-        obs_keys = getattr(self.option_policy, "observation_keys", [])
+        obs_keys = self.option_policy.observation_keys
         return self.option_policy.dist(observations(tensordict, obs_keys), q)
 
-    def v_value(self, tensordict: TensorDictBase, q: torch.Tensor) -> torch.Tensor:
-        if self.state_value_mode == "max":
+    def v_value(
+        self, tensordict: TensorDictBase, q: torch.Tensor, mode: StateValueMode
+    ) -> torch.Tensor:
+        """V(s) held constant (no gradient), from ``q`` = Q(s, .) at the same states."""
+        q = q.detach()
+        if mode == "max":
             return q.max(-1).values
-        return state_value(q, self.option_dist(tensordict, q).probs, "policy")
+        return state_value(q, self.option_dist(tensordict, q).probs.detach(), mode)
 
 
 class OptionGAE(nn.Module):
     """Option-aware GAE; see the module docstring for the equations.
+
+    Writes ``advantage`` A_t, ``value_target`` A_t + Q(s_t, w_t) and ``option_advantage``
+    Q(s_t, w_t) - V(s_t) (all [*B, T, 1]) into the input, in place, as TorchRL's ``GAE`` does.
+    The losses build it with ``loss.make_value_estimator(gamma=..., lmbda=...)``.
 
     Args:
         gamma: discount.
@@ -116,6 +129,25 @@ class OptionGAE(nn.Module):
         state_value: how V(s) is formed, ``"policy"`` (PPOC) or ``"max"`` (option-critic).
         behaviour: the acting executor; its ``termination_enabled`` / ``fixed_option``
             overrides are honoured in U(s', w) (see the module docstring).
+        value_terms: an :class:`OptionValueTerms` to share (a loss passes its own) instead of
+            ``critic``, ``termination`` and ``option_policy``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> from optionrl import OptionGAE, build_option_agent, make_option_transforms
+        >>> env = TransformedEnv(GymEnv("Pendulum-v1"), make_option_transforms(2))
+        >>> agent = build_option_agent(env.observation_spec, env.action_spec_unbatched, 2,
+        ...                            hidden=(8,))
+        >>> rollout = env.rollout(6, agent.executor)
+        >>> estimator = OptionGAE.from_agent(agent, gamma=0.99, lmbda=0.95,
+        ...                                  behaviour=agent.executor)
+        >>> rollout = estimator(rollout)
+        >>> rollout["advantage"].shape, rollout["option_advantage"].shape
+        (torch.Size([6, 1]), torch.Size([6, 1]))
+        >>> q = agent.critic.values([rollout["observation"]]).gather(-1, rollout["option"][:, None])
+        >>> torch.allclose(rollout["value_target"], rollout["advantage"] + q)
+        True
     """
 
     @dataclass
@@ -135,20 +167,37 @@ class OptionGAE(nn.Module):
         *,
         gamma: float,
         lmbda: float,
-        critic: OptionValueCritic,
-        termination: TerminationHead,
-        option_policy: PolicyOverOptions | EpsilonGreedyOptionPolicy,
+        critic: CriticPart | None = None,
+        termination: TerminationPart | None = None,
+        option_policy: OptionPolicyPart | None = None,
         state_value: StateValueMode = "policy",
         behaviour: OptionExecutor | None = None,
+        value_terms: OptionValueTerms | None = None,
     ):
         super().__init__()
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")
         if not 0.0 <= lmbda <= 1.0:
             raise ValueError(f"lmbda must be in [0, 1], got {lmbda}")
+        check_state_value_mode(state_value)
+        parts = {"critic": critic, "termination": termination, "option_policy": option_policy}
+        if value_terms is None:
+            missing = [name for name, part in parts.items() if part is None]
+            if missing:
+                raise ValueError(
+                    f"OptionGAE needs critic, termination and option_policy (or value_terms); "
+                    f"missing: {missing}"
+                )
+            value_terms = OptionValueTerms(critic, termination, option_policy)
+        else:
+            shared = {n: getattr(value_terms, n) for n in parts}
+            other = [n for n, p in parts.items() if p is not None and p is not shared[n]]
+            if other:
+                raise ValueError(f"{other} differ from the modules of the given value_terms")
         self.gamma = gamma
         self.lmbda = lmbda
-        self.terms = OptionValueTerms(critic, termination, option_policy, state_value)
+        self.state_value = state_value
+        self.terms = value_terms
         self.behaviour = behaviour
         self.tensor_keys = self._AcceptedKeys()
 
@@ -192,7 +241,7 @@ class OptionGAE(nn.Module):
         """V(s), or Q(s, fixed) where the behaviour has a fixed option."""
         if self.behaviour is not None and self.behaviour.fixed_option is not None:
             return q[..., self.behaviour.fixed_option]
-        return self.terms.v_value(tensordict, q)
+        return self.terms.v_value(tensordict, q, self.state_value)
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -233,7 +282,7 @@ class OptionGAE(nn.Module):
             terminated,
             time_dim=-2,
         )
-        option_advantage = q_taken - self.terms.v_value(tensordict, q)
+        option_advantage = q_taken - self.terms.v_value(tensordict, q, self.state_value)
         tensordict.set(tk.advantage, advantage)
         tensordict.set(tk.value_target, value_target)
         tensordict.set(tk.option_advantage, option_advantage.unsqueeze(-1))
