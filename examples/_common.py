@@ -96,7 +96,7 @@ def print_summary(metrics: dict[str, Any], keys: tuple[str, ...]) -> None:
 def cpg_period(params: MatsuokaParams, kf: float = 1.0, duration: float = 20.0) -> float:
     """Oscillation period (s) of psi_1 with all tonic inputs 1, measured on the second half of
     a ``duration``-second run of eq. (1). Eq. (1) rescales time by K_f, so the period at any
-    other K_f is K_f times the period at K_f = 1 (DESIGN.md §4)."""
+    other K_f is K_f times the period at K_f = 1 (docs/design.md §4)."""
     t, psi = simulate(params, np.ones((1, 2 * params.n_oscillators)), kf, duration)
     late = t >= 0.5 * duration
     period = oscillation_period(t[late], psi[late, 0, 0])

@@ -45,7 +45,8 @@ def test_period_is_proportional_to_kf_not_its_square_root() -> None:
 
 
 def test_reference_frequencies() -> None:
-    """0.978 Hz at K_f = 1 with coupling via y, 0.822 Hz via z (DESIGN.md §4, independent solve)."""
+    """0.978 Hz at K_f = 1 with coupling via y, 0.822 Hz via z (docs/design.md §4, an independent
+    solve)."""
     z_params = dataclasses.replace(TABLE_I, coupling_signal="z")
     for params, hz in ((TABLE_I, 0.978), (z_params, 0.822)):
         t, psi = _steady(*simulate(params, ONES, 1.0, 40.0, sample_dt=0.01))

@@ -1,4 +1,4 @@
-"""Calibration of the soft snake against the paper's claims (DESIGN.md §5, paper Sec. IV).
+"""Calibration of the soft snake against the paper's claims (docs/design.md §5, paper Sec. IV).
 
 The RL operating point is tonic amplitude 0.5: the paper's decoder u^e = sigmoid(a),
 u^f = 1 - u^e makes u^e + u^f = 1. There the snake slithers head-first at 0.06-0.12 m/s at

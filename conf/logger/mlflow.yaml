@@ -1,4 +1,5 @@
-# Needs `pip install mlflow`; logs to a file store under the run directory.
+# Needs the loggers extra (mlflow-skinny); logs to a local file store under run_dir/logs
+# (optionrl allows MLflow's file store, which MLflow 3 refuses unless MLFLOW_ALLOW_FILE_STORE).
 backend: mlflow
 experiment_name: optionrl
 kwargs: {}

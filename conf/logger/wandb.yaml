@@ -1,4 +1,5 @@
-# Needs `pip install wandb` and a login (or WANDB_MODE=offline).
+# Needs the loggers extra and a login, or offline: +logger.kwargs.wandb_kwargs.offline=true
+# (or WANDB_MODE=offline); the run files go under run_dir/logs/wandb.
 backend: wandb
 experiment_name: optionrl
 kwargs:

@@ -96,7 +96,7 @@ class MatsuokaNetwork:
 
         K_f tau_r dx_i^q/dt = -x_i^q - a z_i^q' - b y_i^q - sum_j w_ji c_j^q + u_i^q
         K_f tau_a dy_i^q/dt = z_i^q - y_i^q,         z = max(0, x),
-        psi_i = A (z_i^e - z_i^f), clipped to [-1, 1]  (DESIGN.md §4),
+        psi_i = A (z_i^e - z_i^f), clipped to [-1, 1]  (docs/design.md §4),
 
     where ``c = y`` (eq. (1) as printed) or ``c = z`` (``params.coupling_signal``) and ``w_ji`` is a
     nearest-neighbour chain (:func:`chain_coupling_matrix`). K_f multiplies both time constants,
@@ -251,7 +251,7 @@ class MatsuokaNetwork:
         return ~np.all(np.abs(self.state) <= RUNAWAY_STATE, axis=(1, 2))
 
     def output(self) -> np.ndarray:
-        """psi = A (z^e - z^f) clipped to [-1, 1] (eq. (1), DESIGN.md §4), shape (B, n)."""
+        """psi = A (z^e - z^f) clipped to [-1, 1] (eq. (1), docs/design.md §4), shape (B, n)."""
         return np.clip(self.raw_output(), -1.0, 1.0)
 
     def raw_output(self) -> np.ndarray:

@@ -15,7 +15,7 @@ class MatsuokaParams:
     Defaults are the paper's Table I. Oscillator 1 is the head. Each oscillator i inhibits its
     nearest neighbours through same-side neurons (e->e, f->f):
     ``w_tail_to_head`` is the weight of the inhibition from oscillator i+1 into oscillator i,
-    ``w_head_to_tail`` the weight from oscillator i into i+1 (DESIGN.md §4: 8.8669 tail-to-head
+    ``w_head_to_tail`` the weight from oscillator i into i+1 (docs/design.md §4: 8.8669 tail-to-head
     makes the head lead). ``coupling_signal`` selects the coupled quantity: ``"y"`` is the
     self-inhibition state as printed in eq. (1), ``"z"`` the neuron output as in Matsuoka (1987).
 

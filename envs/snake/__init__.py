@@ -1,4 +1,4 @@
-"""dm_control / MuJoCo soft snake driven by a Matsuoka CPG (paper Sec. II-IV, DESIGN.md §5).
+"""dm_control / MuJoCo soft snake driven by a Matsuoka CPG (paper Sec. II-IV, docs/design.md §5).
 
 - :class:`SnakeConfig`: every physical and timing parameter (calibrated defaults).
 - :func:`build_mjcf` / :func:`build_model`: the programmatic MJCF model.

@@ -1,8 +1,8 @@
 """CPG actuation: action + K_f -> CPG -> chamber pressure commands (paper Sec. III, eq. (decoder)).
 
-Data flow of one control step (DESIGN.md §3): u^e = sigmoid(a), u^f = 1 - u^e (eq. (decoder)) ->
-the Matsuoka network integrates eq. (1) over the control interval -> psi in [-1, 1] -> chamber
-pressure commands lambda * psi on one chamber per link (paper Sec. III).
+Data flow of one control step (docs/design.md §3): u^e = sigmoid(a), u^f = 1 - u^e
+(eq. (decoder)) -> the Matsuoka network integrates eq. (1) over the control interval -> psi in
+[-1, 1] -> chamber pressure commands lambda * psi on one chamber per link (paper Sec. III).
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Physical and timing parameters of the soft snake (paper Sec. II-III, Table II; DESIGN.md §5).
+"""Physical and timing parameters of the soft snake (paper Sec. II-III, Table II; see
+docs/design.md §5).
 
 Every number that shapes the MuJoCo model or the actuation lives here, so a domain-randomised
 snake is just another :class:`SnakeConfig`. Calibration of the defaults is recorded in
@@ -44,7 +45,7 @@ class SnakeConfig:
     ``filterexact``; inflation and deflation share the same time constant, i.e. asymmetric
     inflation/deflation is NOT modelled); bending torque = ``torque_per_psi`` * pressure.
 
-    Friction (DESIGN.md §5): ``ground_friction`` (Table II 0.1-1.5) is the sliding friction of
+    Friction (docs/design.md §5): ``ground_friction`` (Table II 0.1-1.5) is the sliding friction of
     every wheel-ground contact (the floor has contact priority, so MuJoCo uses the floor's value
     rather than the max of the pair); it is what resists sideways sliding, since a wheel rolls
     along the body axis on its hinge. ``wheel_friction`` (Table II 0.05-0.10) is the wheels'

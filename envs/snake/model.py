@@ -155,7 +155,7 @@ def _wheel_joint_names(c: SnakeConfig) -> list[str]:
 def _add_module(body: mjcf.Element, name: str, mass: float, c: SnakeConfig, material: str) -> None:
     """Rigid module: a box of ``mass`` and two passive sphere wheels on lateral-axle hinges.
 
-    Wheel rolling resistance (DESIGN.md §5, Table II wheel friction): Coulomb friction loss
+    Wheel rolling resistance (docs/design.md §5, Table II wheel friction): Coulomb friction loss
     C_rr * N * r on the hinge, N = total_mass * g / n_wheels (static load share).
     """
     half = [0.5 * c.module_length, c.module_radius, 0.8 * c.module_radius]

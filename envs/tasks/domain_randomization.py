@@ -5,7 +5,7 @@ writes it into that snake's own ``MjModel`` (``SnakeSim.models[i]``), always rel
 nominal model (never cumulative):
 
 - ground friction -> sliding friction of the floor geom (the floor has contact priority, so it is
-  the wheel-ground friction; DESIGN.md §5);
+  the wheel-ground friction; docs/design.md §5);
 - wheel friction C_rr -> each wheel hinge's Coulomb friction loss C_rr * N * r_wheel with
   N = M g / n_wheels the static load of the (randomised) total mass M, exactly as
   :func:`optionrl_envs.snake.model.build_mjcf` builds it;

@@ -121,6 +121,8 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, fl
         return trainer.train()
     finally:
         experiment.close()
+        if logger is not None:
+            logger.close()  # flushes; ends a wandb run (its summary is written then)
 
 
 @hydra.main(config_path="pkg://optionrl.conf", config_name="train", version_base="1.3")

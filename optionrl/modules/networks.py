@@ -1,6 +1,6 @@
 """Plain ``nn.Module`` networks conditioned on an option index.
 
-Two parameterisations (DESIGN.md §4, paper Sec. IV-C):
+Two parameterisations (docs/design.md §4, paper Sec. IV-C):
 
 * ``"shared"`` — one MLP takes ``[s, e(w)]`` where ``e(w)`` is a one-hot code of the option or a
   row of an option feature table (the paper feeds the frequency ratio K_f of the option):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,11 @@ def make_logger(
     if state is not None and backend not in ("csv", "tensorboard", "wandb"):
         state = None  # TorchRL only resumes these backends; mlflow starts a new run.
     log_dir = Path(run_dir) / "logs"
+    if backend == "mlflow":
+        # TorchRL logs to an MLflow file store under log_dir, which MLflow >= 3.x refuses
+        # unless allowed (it is in maintenance mode, and still the only store that needs no
+        # database); a user who exported the variable keeps their value
+        os.environ.setdefault("MLFLOW_ALLOW_FILE_STORE", "true")
     if state is not None:  # continue the saved log, but where this run's run_dir says
         state = {**state, "log_dir": str(log_dir.resolve())}
     logger = get_logger(
