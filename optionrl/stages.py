@@ -22,10 +22,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-log = logging.getLogger(__name__)
+from optionrl.modules.agent import PART_NAMES
 
-#: Names of the agent parts a stage can train or freeze (the contract's part names).
-AGENT_PARTS = ("intra_option_policy", "critic", "termination", "option_policy")
+log = logging.getLogger(__name__)
 
 
 class StageableAgent(Protocol):
@@ -101,7 +100,7 @@ class PlateauTracker:
 class Stage:
     """One training stage.
 
-    ``train`` lists the agent parts that learn; every other part of :data:`AGENT_PARTS` is frozen.
+    ``train`` lists the agent parts that learn; every other part of :data:`PART_NAMES` is frozen.
     ``fixed_option`` forces the executor to one option index (the policy over options is not
     sampled); ``fixed_option_feature`` names that option by its feature value instead (e.g. K_f =
     1.0) and is resolved against the option feature table with :meth:`StageSchedule.resolve`.
@@ -112,7 +111,7 @@ class Stage:
     """
 
     name: str
-    train: tuple[str, ...] = AGENT_PARTS
+    train: tuple[str, ...] = PART_NAMES
     fixed_option: int | None = None
     fixed_option_feature: float | None = None
     termination_enabled: bool = True
@@ -122,11 +121,11 @@ class Stage:
     plateau: tuple[PlateauSpec, ...] = ()
 
     def __post_init__(self) -> None:
-        unknown = set(self.train) - set(AGENT_PARTS)
+        unknown = set(self.train) - set(PART_NAMES)
         if unknown:
             raise ValueError(
                 f"stage {self.name!r} trains unknown parts {sorted(unknown)}; "
-                f"valid parts are {list(AGENT_PARTS)}"
+                f"valid parts are {list(PART_NAMES)}"
             )
         if self.fixed_option is not None and self.fixed_option_feature is not None:
             raise ValueError(
@@ -148,7 +147,7 @@ class Stage:
 
     @property
     def frozen(self) -> tuple[str, ...]:
-        return tuple(p for p in AGENT_PARTS if p not in self.train)
+        return tuple(p for p in PART_NAMES if p not in self.train)
 
     @property
     def is_final(self) -> bool:
@@ -244,7 +243,7 @@ class StageSchedule:
     def apply(self, agent: StageableAgent) -> None:
         """Set trainable parts and executor overrides of the current stage on ``agent``."""
         stage = self.current
-        for part in AGENT_PARTS:
+        for part in PART_NAMES:
             agent.set_trainable(part, part in stage.train)
         agent.executor.fixed_option = stage.fixed_option
         agent.executor.termination_enabled = stage.termination_enabled

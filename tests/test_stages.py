@@ -10,7 +10,7 @@ from torchrl.envs import TransformedEnv
 from optionrl import build_option_agent, make_option_transforms
 from optionrl.modules import PART_NAMES
 from optionrl.objectives import PPOCLoss
-from optionrl.stages import AGENT_PARTS, PlateauSpec, PlateauTracker, Stage, StageSchedule
+from optionrl.stages import PlateauSpec, PlateauTracker, Stage, StageSchedule
 from optionrl_envs.four_rooms import FourRoomsEnv
 
 
@@ -46,7 +46,7 @@ class FakeAgent:
     """Four linear parts named like the contract's, plus an executor with the stage overrides."""
 
     def __init__(self) -> None:
-        self.parts = nn.ModuleDict({p: nn.Linear(3, 1) for p in AGENT_PARTS})
+        self.parts = nn.ModuleDict({p: nn.Linear(3, 1) for p in PART_NAMES})
         self.executor = SimpleNamespace(fixed_option=None, termination_enabled=True)
 
     def set_trainable(self, name: str, trainable: bool) -> None:
@@ -180,10 +180,6 @@ def test_bad_stage_configs():
         Stage.from_config({"name": "s", "patience": 3})
 
 
-def test_part_names_match_the_agent():
-    assert set(AGENT_PARTS) == set(PART_NAMES)
-
-
 def test_real_agent_frozen_parts_get_no_gradient_from_ppoc_loss():
     env = TransformedEnv(FourRoomsEnv(batch_size=4, max_steps=5), make_option_transforms(3))
     agent = build_option_agent(104, env.full_action_spec_unbatched["action"], 3, hidden=(8,))
@@ -213,7 +209,7 @@ def test_real_agent_frozen_parts_get_no_gradient_from_ppoc_loss():
             part: any(
                 p.grad is not None and p.grad.abs().sum() > 0 for p in agent.parameters_of(part)
             )
-            for part in AGENT_PARTS
+            for part in PART_NAMES
         }, batch
 
     schedule.apply(agent)
