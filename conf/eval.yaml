@@ -17,3 +17,9 @@ hydra:
     dir: .
   output_subdir: null
 env_overrides: null
+# video=true also writes video.mp4 next to metrics.json: `video_steps` deterministic steps of the
+# policy, from the env's render_frame() hook (the snake: first snake, goal marked; offscreen GL:
+# MUJOCO_GL=egl or osmesa)
+video: false
+video_steps: 600
+video_fps: 20

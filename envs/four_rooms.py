@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
@@ -57,6 +58,14 @@ MOVES = torch.tensor([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=torch.int64)
 EAST_DOORWAY = 62
 
 #: Room of each quadrant: rows/cols strictly inside these bounds (walls excluded).
+#: Colours of :meth:`FourRoomsEnv.render_frame`.
+WALL_RGB, FLOOR_RGB, GOAL_RGB, WALKER_RGB = (
+    (40, 40, 48),
+    (235, 235, 230),
+    (40, 170, 80),
+    (210, 50, 40),
+)
+
 ROOMS = {
     "upper_left": (slice(1, 6), slice(1, 6)),
     "upper_right": (slice(1, 7), slice(7, 12)),
@@ -166,6 +175,17 @@ class FourRoomsEnv(EnvBase):
         self.goal = int(state["goal"])
         self.episodes_finished = int(state["episodes_finished"])
         self.rng.set_state(state["rng"])
+
+    def render_frame(self, pixels_per_cell: int = 16) -> np.ndarray:
+        """RGB image (uint8) of the grid: walls dark, open cells light, the goal green and the
+        walkers red (the ``render_frame`` hook that ``optionrl.train.video`` records)."""
+        open_mask, _ = parse_layout()
+        image = np.where(open_mask.numpy()[..., None], FLOOR_RGB, WALL_RGB).astype(np.uint8)
+        coords = open_mask.nonzero().numpy()
+        image[tuple(coords[self.goal])] = GOAL_RGB
+        for cell in self._cell.cpu().numpy():
+            image[tuple(coords[cell])] = WALKER_RGB
+        return np.kron(image, np.ones((pixels_per_cell, pixels_per_cell, 1), dtype=np.uint8))
 
     def metrics(self) -> dict[str, float]:
         """Scalar task metrics for the trainer's logger."""

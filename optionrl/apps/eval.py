@@ -7,8 +7,8 @@ Without a scenario the policy is rolled out on the checkpoint's env (mean episod
 scenario (``conf/scenario/<name>.yaml``) brings its own ``env_overrides`` and an ``evaluator``
 (``_target_``) called as ``evaluator(env, policy, out_dir) -> metrics``; it writes its figures
 next to ``metrics.json`` (default ``outputs/eval/<run>/<scenario>/``). The env's task state
-(e.g. the curriculum level) is restored from the
-checkpoint unless ``env_overrides`` replaced the env config by hand.
+(e.g. the curriculum level) is restored from the checkpoint unless ``env_overrides`` replaced
+the env config by hand. ``video=true`` adds ``video.mp4`` there (:mod:`optionrl.train.video`).
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from optionrl.apps.schema import ConfigError
 from optionrl.apps.train import seed_everything
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.trainer import evaluate
+from optionrl.train.video import record_video
 
 
 def default_output(checkpoint: Path, scenario: Mapping) -> Path:
@@ -79,6 +80,15 @@ def run_eval(cfg: DictConfig) -> dict[str, float]:
             metrics = evaluate(
                 experiment.env, policy, max_steps=int(cfg.max_steps), min_episodes=int(cfg.episodes)
             )
+        if cfg.video:
+            video = record_video(
+                experiment.env,
+                policy,
+                output.parent / "video.mp4",
+                steps=int(cfg.video_steps),
+                fps=int(cfg.video_fps),
+            )
+            metrics["video"] = str(video)
     finally:
         experiment.close()
     stage = experiment.schedule.current.name
