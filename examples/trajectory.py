@@ -30,7 +30,6 @@ from omegaconf import DictConfig, OmegaConf
 from optionrl.apps.experiment import load_policy
 from optionrl_envs.tasks.evaluation import (
     Trace,
-    fixed_level,
     goal_env,
     rollout_trace,
     tracking_metrics,
@@ -137,7 +136,7 @@ def main() -> None:
     env, policy, _ = load_run(args.checkpoint, single_snake(steps), seed=args.seed)
     task = goal_env(env).task
     level = task.tracking.level if args.level is None else args.level
-    with fixed_level(task, level):
+    with task.tracking.hold_level(level):
         trace = rollout_trace(env, policy, steps)
     env.close()
     radius = task.tracking.tracker.curriculum.levels[level].goal_radius

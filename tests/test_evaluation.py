@@ -3,6 +3,8 @@ physics, and the three scenarios on a tiny trained checkpoint (paper Sec. VI).""
 
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +20,7 @@ from optionrl_envs.tasks.evaluation import (
     HeldoutPhysics,
     MovingTarget,
     Trace,
-    fixed_level,
-    fixed_physics,
     goal_env,
-    model_physics,
     target_path,
     task_outcomes,
     tracking_metrics,
@@ -120,29 +119,30 @@ def test_target_path_line_and_arc_by_hand():
 
 
 # ------------------------------------------------------------------ held level and physics
-def test_fixed_level_holds_the_level_and_restores_the_tracker():
+def test_hold_level_holds_the_level_and_restores_the_tracker():
     env = make_snake_goal_env(1, load_curriculum("quick"), seed=0)
     task = goal_env(env).task
     learner = task.tracking.tracker
-    with fixed_level(task, 3):
+    with task.tracking.hold_level(3):
         assert task.tracking.level == 3
         assert not task.tracking.tracker.record([True] * 500)  # window never fills
         assert task.tracking.level == 3
     assert task.tracking.tracker is learner and task.tracking.level == 0
-    with pytest.raises(ValueError, match="level must be in"), fixed_level(task, 6):
+    with pytest.raises(ValueError, match="level must be in"), task.tracking.hold_level(6):
         pass
     env.close()
 
 
-def test_fixed_physics_writes_the_models_and_restores_dr():
+def test_held_physics_writes_the_models_and_restores_dr():
     env = make_snake_goal_env(2, load_curriculum("quick"), seed=0)
     base = goal_env(env)
+    randomizer = base.task.randomizer
     nominal = SnakeConfig()
     values = {"ground_friction": 0.1, "max_pressure": 5.0, "head_mass": 0.15}
-    with fixed_physics(base.task, values):
+    with randomizer.hold(values):
         env.reset()
         for model in base.sim.models:
-            read = model_physics(model, base.task)
+            read = randomizer.read_back(model)
             assert read["ground_friction"] == model.geom_friction[model.geom("floor").id, 0]
             assert read == pytest.approx(
                 values | {"tail_mass": nominal.tail_mass, "module_mass": nominal.module_mass}
@@ -150,12 +150,21 @@ def test_fixed_physics_writes_the_models_and_restores_dr():
             assert model.opt.gravity == pytest.approx([0.0, 0.0, -9.81], abs=1e-9)
     env.reset()
     assert not base.task.dr_config.enabled
-    assert model_physics(base.sim.models[1], base.task)["ground_friction"] == pytest.approx(
+    assert randomizer.read_back(base.sim.models[1])["ground_friction"] == pytest.approx(
         nominal.ground_friction
     )
-    with pytest.raises(ValueError, match="unknown physics"), fixed_physics(base.task, {"mu": 1}):
+    with pytest.raises(ValueError, match="unknown physics"), randomizer.hold({"mu": 1}):
         pass
     env.close()
+
+
+def test_metric_computation_does_not_import_matplotlib():
+    """Only the evaluators' last step (evaluation_plots) draws; the metrics need no matplotlib."""
+    code = (
+        "import sys; import optionrl_envs.tasks.evaluation; "
+        "assert 'matplotlib' not in sys.modules, 'matplotlib imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_goal_env_rejects_a_snake_env_without_goal_task():

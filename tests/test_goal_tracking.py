@@ -1,4 +1,5 @@
-"""Goal-tracking task: curriculum ordering, goal sampling, reward (paper Sec. V), failures."""
+"""Goal-tracking task: curriculum ordering, goal sampling, reward (paper Sec. V), failures, and
+the evaluation hooks (held level, supplied goals, moved goals)."""
 
 import numpy as np
 import pytest
@@ -153,3 +154,60 @@ def test_inactive_robots_are_not_advanced():
 def test_unknown_velocity_term_is_refused():
     with pytest.raises(ValueError, match="velocity_term must be one of"):
         GoalTrackingConfig(velocity_term="abs")
+
+
+def test_hold_level_holds_the_level_and_gives_the_learner_back():
+    task = _task()
+    learner = task.tracker
+    away = np.array([[0.1, 0.0], [0.0, 0.1]])
+    with task.hold_level(1):
+        assert task.level == 1 and task.tracker is not learner
+        assert not task.tracker.record([True] * 500)  # the window never fills
+        task.step(np.array([[1.0, 0.0], [0.0, 1.0]]), away, np.zeros(2))  # both reach
+        assert task.level == 1 and task.counts["reached"] == 2  # counts still accumulate
+        assert np.linalg.norm(task.goal[0] - [1.0, 0.0]) >= 0.8  # drawn at level 1
+    assert task.tracker is learner and task.level == 0 and learner.success_rate == 0.0
+    for level in (-1, 2):
+        with pytest.raises(ValueError, match=r"level must be in \[0, 1\]"), task.hold_level(level):
+            pass
+    task.step(task.goal.copy(), away, np.zeros(2))  # both reach: recorded by the learner
+    assert learner.success_rate == 1.0 and task.level == 0
+
+
+def test_supplied_goals_replace_the_sampler_until_the_block_ends():
+    task = _task()
+    calls = []
+
+    def source(index, head, heading):
+        calls.append((index.tolist(), head.copy(), heading.copy()))
+        return head + np.array([0.0, 3.0])
+
+    state = task.rng.bit_generator.state
+    heads = np.array([[0.5, 0.0], [2.0, 2.0]])
+    with task.supply_goals(source):
+        task.new_goals(np.array([1]), heads, np.array([0.0, 0.7]))
+        np.testing.assert_allclose(task.goal, [[1.0, 0.0], [2.0, 5.0]])
+        out = task.step(np.array([[1.0, 0.0], [2.0, 0.0]]), np.zeros((2, 2)), np.zeros(2))
+        assert out["reached"].tolist() == [True, False]  # a new task: its goal from the source
+        np.testing.assert_allclose(task.goal[0], [1.0, 3.0])
+    assert task.rng.bit_generator.state == state  # the generator drew no goal
+    assert [c[0] for c in calls] == [[1], [0]]
+    np.testing.assert_allclose(calls[0][1], [[2.0, 2.0]])
+    np.testing.assert_allclose(calls[0][2], [0.7])
+    task.new_goals(np.array([0]), heads, np.zeros(2))  # the curriculum sampler is back
+    assert task.rng.bit_generator.state != state
+    assert len(calls) == 2
+
+
+def test_moved_goals_keep_the_task_running():
+    task = _task()
+    head, vel = np.zeros((2, 2)), np.array([[0.1, 0.0], [0.0, 0.1]])
+    task.step(head, vel, np.zeros(2))
+    steps = task._task_steps.copy()
+    task.move_goals(np.array([[1.5, 0.0]]), np.array([0]))
+    np.testing.assert_allclose(task.goal, [[1.5, 0.0], [0.0, 1.0]])
+    out = task.step(head, vel, np.zeros(2))
+    assert out["rho_g_dot"][0] == pytest.approx(0.5 / 0.05)  # the goal's motion, no restart
+    assert task._task_steps.tolist() == (steps + 1).tolist()
+    task.move_goals(np.array([[2.0, 0.0], [0.0, 2.0]]))
+    np.testing.assert_allclose(task.goal, [[2.0, 0.0], [0.0, 2.0]])

@@ -1,5 +1,6 @@
-"""Domain randomisation (paper Table II): ranges, per-snake draws, the off switch, and that a
-randomised model equals a model built directly from a SnakeConfig with the drawn values."""
+"""Domain randomisation (paper Table II): ranges, per-snake draws, the off switch, that a
+randomised model equals a model built directly from a SnakeConfig with the drawn values, held
+values and their read-back."""
 
 import dataclasses
 
@@ -109,6 +110,40 @@ def test_apply_keeps_the_snake_state():
     randomizer.apply(sim.models[0], sim.datas[0], randomizer.sample(np.random.default_rng(1)))
     np.testing.assert_array_equal(sim.datas[0].qpos, qpos)
     assert mujoco.mj_getTotalmass(sim.models[0]) != pytest.approx(CONFIG.total_mass)
+
+
+def test_held_values_are_drawn_exactly_and_use_the_generator_like_a_draw():
+    sim = SnakeSim(CONFIG, batch_size=1)
+    randomizer = DomainRandomizer(CONFIG, DomainRandomizationConfig(), sim.models[0])
+    table_ii = randomizer.config
+    held, drawn = np.random.default_rng(5), np.random.default_rng(5)
+    with randomizer.hold({"ground_friction": 0.05, "head_mass": 0.2}):
+        assert randomizer.config.enabled
+        values = randomizer.sample(held)
+    randomizer.sample(drawn)  # Table II
+    assert held.bit_generator.state == drawn.bit_generator.state  # goals stay the same
+    assert randomizer.config is table_ii
+    nominal = randomizer.nominal()
+    expected = nominal | {"ground_friction": 0.05, "head_mass": 0.2}
+    assert {k: v for k, v in values.items() if k != "gravity_direction"} == {
+        k: v for k, v in expected.items() if k != "gravity_direction"
+    }
+    assert values["gravity_angle"] == 0.0
+    with pytest.raises(ValueError, match="unknown physics parameters"), randomizer.hold({"mu": 1}):
+        pass
+
+
+def test_read_back_returns_what_apply_wrote():
+    sim = SnakeSim(CONFIG, batch_size=1)
+    randomizer = DomainRandomizer(CONFIG, DomainRandomizationConfig(), sim.models[0])
+    assert randomizer.read_back(sim.models[0]) == pytest.approx(
+        {name: getattr(CONFIG, name) for name in randomizer.read_back(sim.models[0])}
+    )
+    values = randomizer.sample(np.random.default_rng(2))
+    randomizer.apply(sim.models[0], sim.datas[0], values)
+    read = randomizer.read_back(sim.models[0])
+    assert set(read) == {"ground_friction", "head_mass", "tail_mass", "module_mass", "max_pressure"}
+    assert read == pytest.approx({name: values[name] for name in read}, rel=1e-12)
 
 
 def test_bad_config_is_a_clear_error():

@@ -1,5 +1,6 @@
 """SnakeGoalTask on a real snake: observation and reward values from the sim state by hand,
-the previous action, goal resampling on reach / miss / divergence, and the faces' call order."""
+the previous action, goal resampling on reach / miss / divergence, and that every face calls
+the task's one step hook once per control step."""
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ from optionrl_envs.snake import SnakeConfig, SnakeEnv, SnakeSim, load
 from optionrl_envs.tasks.curriculum import Curriculum, CurriculumLevel
 from optionrl_envs.tasks.goal_tracking import GoalTrackingConfig
 from optionrl_envs.tasks.snake_goal import SnakeGoalTask, load_curriculum
+from optionrl_envs.tasks.snake_gym import SoftSnakeGoalEnv
 
 CONFIG = SnakeConfig()
 DT = CONFIG.control_timestep
@@ -54,7 +56,7 @@ def test_observation_and_reward_equal_hand_formula_on_real_snake():
     rng = np.random.default_rng(1)
     for _ in range(5):  # get the snakes moving
         sim.step(rng.normal(size=(2, 4)), np.ones(2))
-        task.reward(sim)
+        task.step(sim)
     task.tracking.tracker.level = 1  # r = (0.3, 0.1): 0.1 < rho < 0.3 earns 1/r_0, no reach
     task.tracking.goal[:] = sim.qpos[:, :2] + [[0.25, 0.05], [-0.2, 0.3]]
     task.tracking._fresh[:] = True  # a new goal: derivatives restart (set by hand here)
@@ -63,8 +65,9 @@ def test_observation_and_reward_equal_hand_formula_on_real_snake():
     for _ in range(2):
         com0 = _com_by_hand(sim)
         sim.step(rng.normal(size=(2, 4)), np.ones(2))
-        rewards.append(task.reward(sim))
-        obs = task.observe(sim)
+        step = task.step(sim)
+        rewards.append(step.reward)
+        obs = step.observation
         head = sim.datas[0].qpos[:2], sim.datas[1].qpos[:2]
         v = (_com_by_hand(sim) - com0) / DT
         to_goal = goal - np.array(head)
@@ -98,8 +101,8 @@ def test_prev_action_is_the_decoded_previous_action():
     actions = np.array([[-2.0, 0.0, 1.0, 3.0], [0.5, -0.5, 2.0, -3.0]])
     for a in (actions, -actions):
         sim.step(a, np.full(2, 0.75))
-        task.reward(sim)
-        np.testing.assert_allclose(task.observe(sim)["prev_action"], 1 / (1 + np.exp(-a)))
+        obs = task.step(sim).observation
+        np.testing.assert_allclose(obs["prev_action"], 1 / (1 + np.exp(-a)))
 
 
 def test_goal_resampled_on_reach_and_on_missing():
@@ -109,16 +112,16 @@ def test_goal_resampled_on_reach_and_on_missing():
     task.tracking.goal[:] = [head[0], head[1] + [-2.0, 0.0]]
     old = task.tracking.goal.copy()
     sim.step(np.zeros((2, 4)), np.ones(2))
-    task.reward(sim)
-    obs = task.observe(sim)
+    step = task.step(sim)
+    obs = step.observation
     assert obs["goal_reached"][:, 0].tolist() == [1.0, 0.0]
+    assert step.events["goal_reached"].tolist() == [True, False]
     assert not np.allclose(task.tracking.goal[0], old[0])
     np.testing.assert_allclose(obs["goal"][0], task.tracking.goal[0])
     missed_at = None
     for step in range(2, 30):
         sim.step(np.zeros((2, 4)), np.ones(2))
-        task.reward(sim)
-        if task.observe(sim)["goal_missed"][1, 0]:
+        if task.step(sim).observation["goal_missed"][1, 0]:
             missed_at = step
             break
     assert missed_at is not None and not np.allclose(task.tracking.goal[1], old[1])
@@ -143,14 +146,14 @@ def test_diverged_snake_gets_a_new_goal_and_is_counted():
 
 
 class _CallLog:
-    """Wraps a task and records the order of the hook calls."""
+    """Wraps a task and records the faces' calls of its hooks."""
 
     def __init__(self, task):
         self.task, self.calls = task, []
 
     def __getattr__(self, name):
         attr = getattr(self.task, name)
-        if name in ("reset", "reward", "done", "observe"):
+        if name in ("reset", "step", "observe"):
 
             def logged(*args, **kwargs):
                 self.calls.append(name)
@@ -167,29 +170,36 @@ def _per_step(calls):
         calls = calls[1:]
     steps = []
     for c in calls:
-        if c == "reward":
+        if c == "step":
             steps.append([])
         steps[-1].append(c)
     return steps
 
 
-@pytest.mark.parametrize("face", ["torchrl", "dm_control"])
-def test_both_faces_call_reward_once_per_step_before_done_and_observe(face):
+@pytest.mark.parametrize("face", ["torchrl", "dm_control", "gymnasium"])
+def test_every_face_advances_the_task_once_per_step_through_step_only(face):
     log = _CallLog(SnakeGoalTask(_curriculum(), 1, CONFIG, seed=0))
     if face == "torchrl":
         env = SnakeEnv(CONFIG, batch_size=1, task=log)
         env.reset()
         for _ in range(3):
             env.step(_still_action(env))
-    else:
+    elif face == "dm_control":
         env = load(CONFIG, task=log)
         env.reset()
+        for _ in range(3):
+            env.step(np.r_[np.zeros(4), 1.0])
+    else:
+        env = SoftSnakeGoalEnv(curriculum=_curriculum())
+        log.task = env.task
+        env.task = log
+        env.reset(seed=0)
         for _ in range(3):
             env.step(np.r_[np.zeros(4), 1.0])
     steps = _per_step(log.calls)
     assert len(steps) == 3
     for calls in steps:
-        assert sorted(calls) == ["done", "observe", "reward"] and calls[0] == "reward", calls
+        assert calls == ["step"], calls  # the reward is taken, never re-computed, by the face
 
 
 def test_batch_size_mismatch_is_a_clear_error():

@@ -2,7 +2,11 @@
 
 Physics and task are kept apart (dm_control ``suite/swimmer.py`` style): :class:`SnakePhysics`
 is the compiled MJCF model; :class:`OpenLoopLocomotion` drives it through the CPG with a
-batched :class:`~optionrl_envs.snake.tasks.SnakeTask` (default :class:`ForwardLocomotion`).
+batched :class:`~optionrl_envs.snake.tasks.SnakeTask` (default :class:`ForwardLocomotion`):
+``after_step`` calls the task's ``step`` once and ``get_reward`` / ``get_observation`` /
+``get_termination`` only convert its :class:`~optionrl_envs.snake.tasks.TaskStep` (B = 1), so
+dm_control's own call order does not matter. A terminated step (e.g. a diverged snake) is LAST
+with discount 0, a truncated one LAST with discount 1.
 
 Action: one array ``[a_1, ..., a_n, K_f]`` with a in ``[-action_bound, action_bound]`` (default
 :data:`~optionrl_envs.snake.actuation.ACTION_BOUND` = 3; values outside are clipped; decoded by
@@ -24,7 +28,7 @@ from optionrl_envs.snake.actuation import ACTION_BOUND, check_action_bound, snak
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.model import build_mjcf
 from optionrl_envs.snake.simulator import SnakeSim
-from optionrl_envs.snake.tasks import ForwardLocomotion, SnakeTask
+from optionrl_envs.snake.tasks import ForwardLocomotion, SnakeTask, TaskStep
 
 
 class SnakePhysics(mujoco.Physics):
@@ -61,7 +65,7 @@ class OpenLoopLocomotion(base.Task):
         self.cpg_params = snake_cpg_params(config, cpg_params)
         self.randomize_cpg = randomize_cpg
         self.sim: SnakeSim | None = None
-        self.diverged = False
+        self.last_step: TaskStep | None = None  # the task's result (None after a reset)
 
     def _rng(self) -> np.random.Generator | None:
         return np.random.default_rng(self.random.randint(2**31)) if self.randomize_cpg else None
@@ -77,8 +81,10 @@ class OpenLoopLocomotion(base.Task):
         rng = self._rng()
         self.sim.reset(None, rng)
         self.task.reset(self.sim, np.arange(1), rng)
-        self.diverged = False
-        super().initialize_episode(physics)
+        self.last_step = None
+        # Not delegated: base.Task.initialize_episode only calls after_step (for reward colours,
+        # not drawn here), and after_step here accounts for a control step, which must not run
+        # at an episode start.
 
     def observation_spec(self, physics: SnakePhysics) -> collections.OrderedDict:
         return collections.OrderedDict(
@@ -107,21 +113,24 @@ class OpenLoopLocomotion(base.Task):
         self.sim.begin_step(a, action[n:])
 
     def after_step(self, physics: SnakePhysics) -> None:
-        diverged = self.sim.end_step()
-        self.diverged = bool(diverged[0])
-        if self.diverged:
-            self.task.reset(self.sim, np.arange(1), self._rng())
+        """Finish the control step (divergence check) and let the task account for it."""
+        self.sim.end_step()
+        self.last_step = self.task.step(self.sim)
 
     def get_observation(self, physics: SnakePhysics) -> collections.OrderedDict:
-        return collections.OrderedDict((k, v[0]) for k, v in self.task.observe(self.sim).items())
+        """The last step's observation, or the task's after a reset."""
+        step = self.last_step
+        obs = self.task.observe(self.sim) if step is None else step.observation
+        return collections.OrderedDict((k, v[0]) for k, v in obs.items())
 
     def get_reward(self, physics: SnakePhysics) -> float:
-        return 0.0 if self.diverged else float(self.task.reward(self.sim)[0])
+        return float(self.last_step.reward[0])
 
     def get_termination(self, physics: SnakePhysics) -> float | None:
-        if self.diverged or bool(self.task.done(self.sim)[0]):
+        """Discount of a last step: 0 when terminated, 1 when truncated, else None."""
+        if self.last_step.terminated[0]:
             return 0.0
-        return None
+        return 1.0 if self.last_step.truncated[0] else None
 
 
 def load(

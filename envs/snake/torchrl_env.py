@@ -5,14 +5,15 @@ Action (Composite): ``"action"`` (B, n) the CPG action a in ``[-action_bound, ac
 decoded by paper eq. (decoder): u^e = sigmoid(a), u^f = 1 - u^e) and ``"kf"`` (B,) the frequency
 ratio K_f in ``[kf_min, kf_max]`` (values outside are an error). Observations (float32): the
 task's keys (default the simulator sensors: head position/velocity, heading, curvatures kappa,
-CPG outputs psi, chamber pressures) and ``"diverged"`` (B, 1) bool. A snake whose simulation
-diverges (:meth:`SnakeSim.end_step`) gets ``diverged = done = terminated = True``, reward 0, is
-reset immediately (its observation is the fresh state, never NaN) and a warning is logged.
+CPG outputs psi, chamber pressures) and ``"diverged"`` (B, 1) bool. Every step converts the task's
+:class:`~optionrl_envs.snake.tasks.TaskStep` to tensors: a snake whose simulation diverges
+(:meth:`SnakeSim.end_step`, a warning is logged) gets ``diverged = done = terminated = True``,
+reward 0 and its fresh state as observation (never NaN).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import mujoco
 import numpy as np
@@ -25,7 +26,7 @@ from optionrl_envs.cpg import MatsuokaParams
 from optionrl_envs.snake.actuation import ACTION_BOUND, check_action_bound
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.simulator import SnakeSim, as_rows
-from optionrl_envs.snake.tasks import ForwardLocomotion, SnakeTask
+from optionrl_envs.snake.tasks import DIVERGED, ForwardLocomotion, SnakeTask
 
 
 class SnakeEnv(EnvBase):
@@ -109,12 +110,20 @@ class SnakeEnv(EnvBase):
     def _rng_or_none(self) -> np.random.Generator | None:
         return self._rng if self.randomize_cpg else None
 
-    def _observation(self, diverged: np.ndarray) -> dict[str, torch.Tensor]:
+    @staticmethod
+    def _flags(flags: np.ndarray) -> torch.Tensor:
+        """(B,) bool -> (B, 1) bool tensor."""
+        return torch.from_numpy(np.asarray(flags, dtype=bool)[:, None].copy())
+
+    def _observation(
+        self, observation: Mapping[str, np.ndarray], diverged: np.ndarray
+    ) -> dict[str, torch.Tensor]:
+        """The task's observation as float32 tensors plus the ``"diverged"`` flag."""
         out = {
             key: torch.from_numpy(np.asarray(value, dtype=np.float32))
-            for key, value in self.task.observe(self.sim).items()
+            for key, value in observation.items()
         }
-        out["diverged"] = torch.from_numpy(diverged[:, None].copy())
+        out[DIVERGED] = self._flags(diverged)
         return out
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
@@ -126,7 +135,7 @@ class SnakeEnv(EnvBase):
         self.sim.reset(rows, rng)
         self.task.reset(self.sim, rows, rng)
         b = self.sim.batch_size
-        out = self._observation(np.zeros(b, dtype=bool))
+        out = self._observation(self.task.observe(self.sim), np.zeros(b, dtype=bool))
         false = torch.zeros(b, 1, dtype=torch.bool)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
@@ -153,18 +162,14 @@ class SnakeEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action, kf = self._actions(tensordict)
-        diverged = self.sim.step(action, kf)
-        if diverged.any():
-            self.task.reset(self.sim, np.flatnonzero(diverged), self._rng_or_none())
-        reward = np.where(diverged, 0.0, self.task.reward(self.sim))
-        terminated = self.task.done(self.sim) | diverged
-        out = self._observation(diverged)
-        term = torch.from_numpy(terminated[:, None].copy())
+        self.sim.step(action, kf)
+        result = self.task.step(self.sim)
+        out = self._observation(result.observation, result.events[DIVERGED])
         out.update(
-            reward=torch.from_numpy(reward.astype(np.float32)[:, None]),
-            done=term,
-            terminated=term.clone(),
-            truncated=torch.zeros_like(term),
+            reward=torch.from_numpy(result.reward.astype(np.float32)[:, None]),
+            done=self._flags(result.terminated | result.truncated),
+            terminated=self._flags(result.terminated),
+            truncated=self._flags(result.truncated),
         )
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 

@@ -30,7 +30,7 @@ import time
 
 import torch
 
-from optionrl_envs.tasks.evaluation import fixed_level, goal_env
+from optionrl_envs.tasks.evaluation import goal_env
 from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
 
 KF_OPTIONS = torch.tensor([0.5, 0.75, 1.0])
@@ -99,7 +99,7 @@ def steering_controller(
     task, n_links = goal_env(env).task, env.full_action_spec["action"].shape[-1]
     rates = {}
     for level in levels:
-        with fixed_level(task, level):
+        with task.tracking.hold_level(level):
             before = dict(task.tracking.counts)
             td = env.reset()
             for _ in range(steps):

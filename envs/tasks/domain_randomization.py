@@ -20,12 +20,15 @@ nominal model (never cumulative):
   with the tilt direction phi ~ U(0, 2 pi) (the table gives the angle only).
 
 Derived constants (subtree masses, inverse weights) are recomputed with ``mj_setConst``; the
-snake's state (qpos, qvel, act, ctrl) is kept.
+snake's state (qpos, qvel, act, ctrl) is kept. :meth:`DomainRandomizer.hold` pins the draws to
+given values (held-out physics, paper Sec. VI) and :meth:`DomainRandomizer.read_back` reads the
+written values back from a model.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -176,6 +179,25 @@ class DomainRandomizer:
         values = {name: float(getattr(c, name)) for name in PARAMETERS if name != "gravity_angle"}
         return values | {"gravity_angle": 0.0, "gravity_direction": 0.0}
 
+    @contextmanager
+    def hold(self, values: Mapping[str, float]) -> Iterator[None]:
+        """Inside the block every draw is exactly ``values`` (parameter -> value, nominal
+        elsewhere, no gravity tilt); the configuration is back on exit. Takes effect at the next
+        reset. The draws come from degenerate ranges ``[v, v]``, so they use the generator as a
+        randomised draw does: the goals drawn from the same generator do not change."""
+        unknown = set(values) - set(PARAMETERS)
+        if unknown:
+            raise ValueError(
+                f"unknown physics parameters {sorted(unknown)}; use {list(PARAMETERS)}"
+            )
+        fixed = self.nominal() | {name: float(v) for name, v in values.items()}
+        ranges = {name: (fixed[name], fixed[name]) for name in PARAMETERS}
+        saved, self.config = self.config, DomainRandomizationConfig(enabled=True, ranges=ranges)
+        try:
+            yield
+        finally:
+            self.config = saved
+
     def sample(self, rng: np.random.Generator) -> dict[str, float]:
         """One snake's parameters: uniform in each configured range, nominal elsewhere
         (all nominal when disabled)."""
@@ -212,3 +234,17 @@ class DomainRandomizer:
         mujoco.mj_setConst(model, data)  # uses data as scratch (overwrites qpos): restore it
         data.qpos[:], data.qvel[:], data.act[:], data.ctrl[:] = state
         mujoco.mj_forward(model, data)
+
+    def read_back(self, model: mujoco.MjModel) -> dict[str, float]:
+        """The parameters :meth:`apply` wrote into ``model``, read from it: floor sliding
+        friction, shell masses and lambda = gain * lambda_nom / torque_per_psi (wheel friction
+        and gravity are not read back)."""
+        c = self.snake_config
+        gain = model.actuator_gainprm[self._chambers[0], 0]
+        return {
+            "ground_friction": float(model.geom_friction[self._floor, 0]),
+            "head_mass": float(model.body_mass[self._head]),
+            "tail_mass": float(model.body_mass[self._tail]),
+            "module_mass": float(model.body_mass[self._modules[0]]),
+            "max_pressure": float(gain * c.max_pressure / c.torque_per_psi),
+        }

@@ -6,7 +6,10 @@ Every scenario is a callable built by Hydra from ``conf/scenario/<name>.yaml``::
 
 with ``env`` the TorchRL goal-tracking env built from a checkpoint's config (option transforms
 appended) and ``policy`` the trained policy, run in deterministic mode (the mode of every
-distribution). Each writes ``metrics.json`` (and a PNG) into ``out_dir``.
+distribution). Each writes ``metrics.json`` (and a PNG) into ``out_dir``: ``evaluate`` computes
+the metrics (and traces) through the task's public hooks only (held level, supplied goals, held
+physics); ``__call__`` then writes them and, as a separate last step, draws the figure with
+:mod:`optionrl_envs.tasks.evaluation_plots` (the only code here that needs matplotlib).
 
 - :class:`FixedGoals`: per curriculum level ``i`` (held fixed, the tracker cannot advance),
   goals drawn by the task's generator from a fixed seed: success rate, mean time to goal and
@@ -24,27 +27,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 import torch
-from matplotlib.figure import Figure
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from optionrl_envs.tasks.curriculum import CurriculumTracker
-from optionrl_envs.tasks.domain_randomization import PARAMETERS, DomainRandomizationConfig
 from optionrl_envs.tasks.goal_tracking import TASK_OUTCOMES
-from optionrl_envs.tasks.snake_goal import EVENT_KEYS, SnakeGoalEnv, SnakeGoalTask
+from optionrl_envs.tasks.snake_goal import EVENT_KEYS, SnakeGoalEnv
 
 Policy = Callable[[Any], Any]
-#: Window of the evaluation tracker: never filled, so the level never moves.
-_NEVER = 2**62
 
 
 def goal_env(env: EnvBase) -> SnakeGoalEnv:
@@ -58,68 +54,6 @@ def goal_env(env: EnvBase) -> SnakeGoalEnv:
             f"transforms, got {type(base).__name__}; use env.batching=native"
         )
     return base
-
-
-@contextmanager
-def fixed_level(task: SnakeGoalTask, level: int) -> Iterator[None]:
-    """Hold the task's curriculum at ``level`` (its success window never fills) and restore
-    the learner's tracker afterwards."""
-    curriculum = task.tracking.tracker.curriculum
-    if not 0 <= level < len(curriculum):
-        raise ValueError(f"level must be in [0, {len(curriculum) - 1}], got {level}")
-    saved = task.tracking.tracker
-    tracker = CurriculumTracker(dataclasses.replace(curriculum, window=_NEVER))
-    tracker.level = level
-    task.tracking.tracker = tracker
-    try:
-        yield
-    finally:
-        task.tracking.tracker = saved
-
-
-def nominal_physics(task: SnakeGoalTask) -> dict[str, float]:
-    """The nominal value of every Table II parameter (gravity: no tilt)."""
-    c = task.snake_config
-    return {name: float(getattr(c, name)) for name in PARAMETERS if name != "gravity_angle"} | {
-        "gravity_angle": 0.0
-    }
-
-
-@contextmanager
-def fixed_physics(task: SnakeGoalTask, values: Mapping[str, float]) -> Iterator[None]:
-    """Give every snake exactly ``values`` (nominal elsewhere) at each reset: domain
-    randomisation with degenerate ranges ``[v, v]``; the task's DR config is restored after.
-
-    Takes effect at the next reset of the env."""
-    unknown = set(values) - set(PARAMETERS)
-    if unknown:
-        raise ValueError(f"unknown physics parameters {sorted(unknown)}; use {list(PARAMETERS)}")
-    physics = nominal_physics(task) | {k: float(v) for k, v in values.items()}
-    config = DomainRandomizationConfig(enabled=True, ranges={k: (v, v) for k, v in physics.items()})
-    saved = task.dr_config
-    task.dr_config = config
-    if task.randomizer is not None:
-        task.randomizer.config = config
-    try:
-        yield
-    finally:
-        task.dr_config = saved
-        if task.randomizer is not None:
-            task.randomizer.config = saved
-
-
-def model_physics(model: mujoco.MjModel, task: SnakeGoalTask) -> dict[str, float]:
-    """Read the Table II parameters back from a snake's ``MjModel`` (inverse of the DR writes:
-    floor sliding friction, shell masses, lambda = gain * lambda_nom / torque_per_psi)."""
-    c = task.snake_config
-    gain = model.actuator_gainprm[model.actuator("extensor1").id, 0]
-    return {
-        "ground_friction": float(model.geom_friction[model.geom("floor").id, 0]),
-        "head_mass": float(model.body_mass[model.body("head").id]),
-        "tail_mass": float(model.body_mass[model.body("tail").id]),
-        "module_mass": float(model.body_mass[model.body("module1").id]),
-        "max_pressure": float(gain * c.max_pressure / c.torque_per_psi),
-    }
 
 
 @dataclass
@@ -242,11 +176,6 @@ def write_json(path: Path, metrics: Mapping[str, float]) -> None:
     path.write_text(json.dumps(clean, indent=2) + "\n")
 
 
-def _save(fig: Figure, path: Path) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-
-
 @dataclass
 class FixedGoals:
     """Success rate, mean time to goal and speed per curriculum level on seeded goals.
@@ -275,7 +204,7 @@ class FixedGoals:
         out: dict[str, float] = {}
         for level in levels:
             env.set_seed(self.seed + int(level))
-            with fixed_level(task, int(level)):
+            with task.tracking.hold_level(int(level)):
                 trace = rollout_trace(env, policy, self.steps)
             out |= {f"level{level}/{k}": v for k, v in tracking_metrics(trace).items()}
         for name in ("success_rate", "mean_time_to_goal_s", "speed_mps"):
@@ -307,15 +236,17 @@ def target_path(
 
 @dataclass
 class MovingTarget:
-    """Track a goal moving along a line or arc; written into every snake's goal each step.
+    """Track a goal moving along a line or arc: the target is every snake's goal at all times.
 
     The target starts ``start_distance`` ahead of each snake's head at the reset (``p(0)``, the
     first observation's goal) and moves at ``speed`` in the head direction (+ ``turn_deg``).
     During step ``k`` the goal is ``p((k + 1) dt)``, so the error at the step's end is
     ``|h((k + 1) dt) - p((k + 1) dt)|``. The policy sees it one step late (its observation is
-    measured during the previous step: ``speed * dt``, 1.5 mm at 0.03 m/s). The task's goal
-    sampler is replaced for the run, so neither reaching the target nor a reset moves it off
-    the path.
+    measured during the previous step: ``speed * dt``, 1.5 mm at 0.03 m/s). The target is the
+    task's goal source for the run (:meth:`GoalTracking.supply_goals`), so neither reaching it
+    nor a reset moves it off the path; between steps it moves without starting a new task
+    (:meth:`GoalTracking.move_goals`). The curriculum is held at ``level`` (default: the
+    task's).
     """
 
     path: str = "arc"
@@ -337,38 +268,37 @@ class MovingTarget:
             raise ValueError(f"radius must be > 0 m, got {self.radius}")
 
     def evaluate(self, env: EnvBase, policy: Policy) -> tuple[Trace, dict[str, float]]:
+        """The rollout's trace and the head-to-target error (mean, final, max, initial; m) with
+        the mean COM speed and the target speed (m/s)."""
         tracking = goal_env(env).task.tracking
         dt, clock = tracking.control_dt, [0.0]
-        starts: dict[int, tuple[np.ndarray, float]] = {}
-        sample = tracking.new_goals
+        starts: dict[int, tuple[np.ndarray, float]] = {}  # snake -> path start and direction
 
-        def pinned(index: np.ndarray, head: np.ndarray, heading: np.ndarray) -> None:
-            sample(index, head, heading)  # resets the task's counters; its goal is replaced
-            for b in np.asarray(index, dtype=np.int64).tolist():
-                if b not in starts:  # first reset: the path starts ahead of this head
-                    ahead = np.array([math.cos(heading[b]), math.sin(heading[b])])
-                    turn = math.radians(self.turn_deg)
-                    starts[b] = (head[b] + self.start_distance * ahead, heading[b] + turn)
-            place(clock[0])
+        def target(snakes: list[int]) -> np.ndarray:
+            return np.array(
+                [
+                    target_path(self.path, *starts[b], self.speed, clock[0], self.radius)
+                    for b in snakes
+                ]
+            )
 
-        def place(t: float) -> None:
-            for b, (start, direction) in starts.items():
-                tracking.goal[b] = target_path(
-                    self.path, start, direction, self.speed, t, self.radius
-                )
+        def on_path(index: np.ndarray, head: np.ndarray, heading: np.ndarray) -> np.ndarray:
+            """Goals of new tasks: the target now; a snake's first task starts its path."""
+            for b, h, psi in zip(index.tolist(), head, heading, strict=True):
+                if b not in starts:
+                    ahead = np.array([math.cos(psi), math.sin(psi)])
+                    starts[b] = (h + self.start_distance * ahead, psi + math.radians(self.turn_deg))
+            return target(index.tolist())
 
         def move(k: int) -> None:
             clock[0] = (k + 1) * dt
-            place(clock[0])
+            snakes = list(starts)
+            tracking.move_goals(target(snakes), np.array(snakes))
 
         env.set_seed(self.seed)
-        level = tracking.tracker.level if self.level is None else self.level
-        tracking.new_goals = pinned  # every reset and resampling lands on the path
-        try:
-            with fixed_level(goal_env(env).task, level):
-                trace = rollout_trace(env, policy, self.steps, before_step=move)
-        finally:
-            del tracking.new_goals
+        level = tracking.level if self.level is None else self.level
+        with tracking.hold_level(level), tracking.supply_goals(on_path):
+            trace = rollout_trace(env, policy, self.steps, before_step=move)
         error = np.linalg.norm(trace.head - trace.goal, axis=-1)
         metrics = {
             "mean_error_m": float(error.mean()),
@@ -381,20 +311,13 @@ class MovingTarget:
         return trace, metrics
 
     def __call__(self, env: EnvBase, policy: Policy, out_dir: Path) -> dict[str, float]:
+        """Evaluate, write ``metrics.json``, then draw ``moving_target.png``."""
         trace, metrics = self.evaluate(env, policy)
         out_dir = Path(out_dir)
         write_json(out_dir / "metrics.json", metrics)
-        error = np.linalg.norm(trace.head - trace.goal, axis=-1)
-        fig = Figure(figsize=(6, 7))
-        ax_xy, ax_err = fig.subplots(2, 1, height_ratios=[2, 1])
-        for b in range(error.shape[1]):
-            (line,) = ax_xy.plot(*trace.head[:, b].T, lw=1, label=f"head {b}")
-            ax_xy.plot(*trace.goal[:, b].T, "--", color=line.get_color(), lw=1)
-            ax_err.plot(trace.time, error[:, b], color=line.get_color(), lw=1)
-        ax_xy.set(xlabel="x (m)", ylabel="y (m)", title="moving target (dashed) and head")
-        ax_xy.set_aspect("equal", adjustable="datalim")
-        ax_err.set(xlabel="t (s)", ylabel="head-target distance (m)")
-        _save(fig, out_dir / "moving_target.png")
+        from optionrl_envs.tasks.evaluation_plots import plot_moving_target  # figures only
+
+        plot_moving_target(trace, out_dir / "moving_target.png")
         return metrics
 
 
@@ -422,28 +345,25 @@ class HeldoutPhysics:
     seed: int = 0
 
     def evaluate(self, env: EnvBase, policy: Policy) -> dict[str, float]:
+        """``<variant>/<FixedGoals metric>`` and ``<variant>/model/<parameter>`` per variant."""
         base = goal_env(env)
+        randomizer = base.task.randomizer
         fixed_goals = FixedGoals(steps=self.steps, levels=self.levels, seed=self.seed)
         out: dict[str, float] = {}
         for name, values in self.variants.items():
-            with fixed_physics(base.task, dict(values)):
+            with randomizer.hold(dict(values)):
                 metrics = fixed_goals.evaluate(env, policy)
-                model = model_physics(base.sim.models[0], base.task)
+                model = randomizer.read_back(base.sim.models[0])
             out |= {f"{name}/{k}": v for k, v in metrics.items()}
             out |= {f"{name}/model/{k}": v for k, v in model.items()}
         return out
 
     def __call__(self, env: EnvBase, policy: Policy, out_dir: Path) -> dict[str, float]:
+        """Evaluate, write ``metrics.json``, then draw ``heldout_physics.png``."""
         metrics = self.evaluate(env, policy)
         out_dir = Path(out_dir)
         write_json(out_dir / "metrics.json", metrics)
-        names = list(self.variants)
-        fig = Figure(figsize=(8, 0.4 * len(names) + 1.2))
-        ax_rate, ax_speed = fig.subplots(1, 2, sharey=True)
-        ax_rate.barh(names, [metrics[f"{n}/all/success_rate"] for n in names])
-        ax_speed.barh(names, [metrics[f"{n}/all/speed_mps"] for n in names])
-        ax_rate.set(xlabel="success rate", xlim=(0, 1))
-        ax_speed.set(xlabel="mean COM speed (m/s)")
-        ax_rate.invert_yaxis()  # variants top to bottom in config order
-        _save(fig, out_dir / "heldout_physics.png")
+        from optionrl_envs.tasks.evaluation_plots import plot_heldout_physics  # figures only
+
+        plot_heldout_physics(metrics, list(self.variants), out_dir / "heldout_physics.png")
         return metrics

@@ -26,11 +26,17 @@ goal (``v_g < 0`` for more than ``miss_steps`` control steps) — both failures,
 or after ``max_task_time`` seconds (a failure too). Every ended task is recorded in the shared
 curriculum window and a new goal is sampled at the (possibly new) level from the robot's current
 pose: the body keeps moving, only the goal changes. The paper's "episodes" are these tasks.
+
+Evaluation hooks: :meth:`GoalTracking.hold_level` holds the curriculum at one level,
+:meth:`GoalTracking.supply_goals` replaces the goal sampler (e.g. a moving target, paper Sec. VI)
+and :meth:`GoalTracking.move_goals` moves goals without starting new tasks.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import dataclasses
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,6 +47,12 @@ from optionrl_envs.tasks.curriculum import Curriculum, CurriculumTracker, sample
 
 TASK_OUTCOMES = ("reached", "starved", "missed", "timed_out")
 VELOCITY_TERMS = ("signed", "absolute")
+#: Window of a held tracker (:meth:`GoalTracking.hold_level`): never filled, the level never moves.
+_NEVER = 2**62
+
+#: Supplies the goals of new tasks: ``source(index (k,), head_position (k, 2), heading (k,))``
+#: returns the goals ``(k, 2)`` of robots ``index`` (see :meth:`GoalTracking.supply_goals`).
+GoalSource = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -147,6 +159,7 @@ class GoalTracking:
         self.control_dt = control_dt
         self.tracker = CurriculumTracker(curriculum)
         self.rng = np.random.default_rng(seed)
+        self._goal_source: GoalSource | None = None
         self._starve_limit = int(np.ceil(config.starve_time / control_dt - 1e-9))
         self._timeout_limit = int(np.ceil(config.max_task_time / control_dt - 1e-9))
         self.goal = np.zeros((batch_size, 2))
@@ -160,16 +173,53 @@ class GoalTracking:
 
     @property
     def level(self) -> int:
+        """The current curriculum level (the held one inside :meth:`hold_level`)."""
         return self.tracker.level
 
+    @contextmanager
+    def hold_level(self, level: int) -> Iterator[None]:
+        """Hold the curriculum at ``level`` inside the block: a tracker whose success window never
+        fills stands in for the learner's, which is back, untouched, on exit (outcome counts
+        still accumulate)."""
+        curriculum = self.tracker.curriculum
+        if not 0 <= level < len(curriculum):
+            raise ValueError(f"level must be in [0, {len(curriculum) - 1}], got {level}")
+        held = CurriculumTracker(dataclasses.replace(curriculum, window=_NEVER))
+        held.level = level
+        learner, self.tracker = self.tracker, held
+        try:
+            yield
+        finally:
+            self.tracker = learner
+
+    @contextmanager
+    def supply_goals(self, source: GoalSource) -> Iterator[None]:
+        """Inside the block every new task (episode start, ended task) takes its goal from
+        ``source`` instead of the curriculum sampler; the generator is then not used for goals."""
+        previous, self._goal_source = self._goal_source, source
+        try:
+            yield
+        finally:
+            self._goal_source = previous
+
+    def move_goals(self, goals: np.ndarray, index: np.ndarray | None = None) -> None:
+        """Move the goals of robots ``index`` (default all) to ``goals`` without starting new
+        tasks: counters and derivative memory stay, so ``d rho_g / dt`` includes the motion."""
+        self.goal[slice(None) if index is None else np.asarray(index, dtype=np.int64)] = goals
+
     def new_goals(self, index: np.ndarray, head_position: np.ndarray, heading: np.ndarray) -> None:
-        """Start a new task for robots ``index`` from their current pose."""
+        """Start a new task for robots ``index`` from their current pose: a goal from the
+        curriculum sampler (paper Sec. V-A) or the supplied source, fresh counters."""
         index = np.asarray(index, dtype=np.int64)
         if index.size == 0:
             return
-        self.goal[index] = sample_goals(
-            self.rng, head_position[index], heading[index], self.tracker.current
-        )
+        if self._goal_source is None:
+            goals = sample_goals(
+                self.rng, head_position[index], heading[index], self.tracker.current
+            )
+        else:
+            goals = self._goal_source(index, head_position[index], heading[index])
+        self.goal[index] = goals
         self._fresh[index] = True
         self._slow_steps[index] = 0
         self._away_steps[index] = 0

@@ -6,10 +6,11 @@
 (``optionrl_envs.snake.load(task=...)``) and the Gymnasium face
 (:mod:`optionrl_envs.tasks.snake_gym`) share one implementation.
 
-Step contract. Both faces call, after every control step, ``reward(sim)`` first, then
-``done(sim)``, then ``observe(sim)``. The goal task is advanced exactly once per control step,
-inside ``reward``; ``done`` and ``observe`` only read what that step produced. After ``reset``
-(episode start or a diverged snake), ``observe`` reports the fresh goal with zero derivatives.
+Step contract. After every control step each face calls :meth:`SnakeGoalTask.step` once and
+only converts the :class:`~optionrl_envs.snake.tasks.TaskStep` it returns; ``step`` restarts the
+snakes that diverged, advances every other goal task exactly once and then observes, so no face
+can get the order wrong. ``observe`` only reads: after ``reset`` (episode start) and in the step
+of a diverged snake it reports the fresh goal with zero derivatives.
 
 Velocity. ``v`` in ``v_g`` and ``theta_g`` is the planar velocity of the snake's centre of mass,
 averaged over the control interval: ``v_t = (c_t - c_{t-1}) / dt`` with ``c`` the MuJoCo subtree
@@ -59,7 +60,9 @@ from optionrl_envs.checks import check_int
 from optionrl_envs.snake import sensors
 from optionrl_envs.snake.actuation import ACTION_BOUND
 from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.model import build_model
 from optionrl_envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.tasks import TaskStep, restart_diverged
 from optionrl_envs.snake.torchrl_env import SnakeEnv
 from optionrl_envs.tasks.action_transforms import ConstantAction
 from optionrl_envs.tasks.curriculum import Curriculum
@@ -110,8 +113,11 @@ class SnakeGoalTask:
             control_dt=snake_config.control_timestep,
             seed=seed,
         )
-        self.dr_config = domain_randomization or DomainRandomizationConfig(enabled=False)
-        self.randomizer: DomainRandomizer | None = None
+        self.randomizer = DomainRandomizer(
+            snake_config,
+            domain_randomization or DomainRandomizationConfig(enabled=False),
+            build_model(snake_config),
+        )
         b = batch_size
         self.dr_values = {name: np.zeros(b) for name in (*PARAMETERS, "gravity_direction")}
         self.diverged_count = 0
@@ -123,6 +129,11 @@ class SnakeGoalTask:
     @property
     def batch_size(self) -> int:
         return self.tracking.batch_size
+
+    @property
+    def dr_config(self) -> DomainRandomizationConfig:
+        """The domain randomisation in force (a held one inside ``randomizer.hold``)."""
+        return self.randomizer.config
 
     def seed(self, seed: int | None) -> None:
         """Reseed the task's generator (goals and DR draws)."""
@@ -151,8 +162,6 @@ class SnakeGoalTask:
             )
         rows = np.asarray(rows, dtype=np.int64)
         self.diverged_count += int(sim.diverged[rows].sum())
-        if self.randomizer is None:
-            self.randomizer = DomainRandomizer(self.snake_config, self.dr_config, sim.models[0])
         for i in rows:
             values = self.randomizer.sample(self.tracking.rng)
             self.randomizer.apply(sim.models[i], sim.datas[i], values)
@@ -172,19 +181,29 @@ class SnakeGoalTask:
             obs[key][rows] = 0.0
         self._fill_common(head)
 
-    def reward(self, sim: SnakeSim) -> np.ndarray:
-        """Advance every goal task by this control step and return its reward (B,):
+    def step(self, sim: SnakeSim) -> TaskStep:
+        """Account for the control step ``sim`` just made, in order: restart the snakes that
+        diverged (:meth:`reset`: new DR draw and goal, counted in ``task_diverged``, reward 0),
+        advance every other snake's goal task once, then observe. The reward is
 
             R = c_v |v_g| + c_g cos(theta_g) sum_{k=0}^{i} I(l_g < r_k) / r_k   (paper Sec. V-B)
 
-        with ``v_g`` the COM velocity on the goal direction and ``l_g = rho_g``. Snakes that
-        diverged in this step (already reset, see :meth:`reset`) are not advanced (reward 0).
+        with ``v_g`` the COM velocity on the goal direction and ``l_g = rho_g``. Events: the
+        task outcomes :data:`EVENT_KEYS` and ``diverged``; the task never terminates an episode
+        (goal tasks end inside it, see the module docstring), only a divergence does.
         """
+        diverged = restart_diverged(self, sim)
+        out = self._advance(sim, active=~diverged)
+        events = {key: out[name] for name, key in zip(TASK_OUTCOMES, EVENT_KEYS, strict=True)}
+        return TaskStep.assemble(out["reward"], self.observe(sim), diverged, events)
+
+    def _advance(self, sim: SnakeSim, active: np.ndarray) -> dict[str, np.ndarray]:
+        """One :meth:`GoalTracking.step` of the ``active`` snakes from the COM velocity over the
+        control interval; record its observation parts. Returns the tracking step's output."""
         head, heading = sensors.head_position(sim.qpos), sensors.heading(sim.qpos)
         com = com_position(sim)
         velocity = (com - self._prev_com) / self.tracking.control_dt
         self._prev_com = com
-        active = ~sim.diverged
         out = self.tracking.step(head, velocity, heading, active=active)
         obs, rows = self._obs, np.flatnonzero(active)
         state = np.stack([out[k] for k in ("rho_g", "rho_g_dot", "theta_g", "theta_g_dot")], 1)
@@ -194,13 +213,11 @@ class SnakeGoalTask:
         for name, key in zip(TASK_OUTCOMES, EVENT_KEYS, strict=True):
             obs[key][:, 0] = out[name]
         self._fill_common(head)
-        return np.where(active, out["reward"], 0.0)
-
-    def done(self, sim: SnakeSim) -> np.ndarray:
-        """Always False: goal tasks end inside the episode (see the module docstring)."""
-        return np.zeros(sim.batch_size, dtype=bool)
+        return out
 
     def observe(self, sim: SnakeSim) -> dict[str, np.ndarray]:
+        """Copies of the observations (see the module docstring) of the last reset or step,
+        with the curvatures read from ``sim``; changes nothing."""
         obs = {key: value.copy() for key, value in self._obs.items()}
         obs["curvature"] = sensors.curvatures(sim.qpos, sim.layout)
         return obs

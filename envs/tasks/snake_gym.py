@@ -10,9 +10,11 @@ limit.
 - Action ``Box((n + 1,))``: ``[a_1..a_n, K_f]`` with a in ``[-action_bound, action_bound]``
   (default :data:`~optionrl_envs.snake.actuation.ACTION_BOUND` = 3, as on the TorchRL and
   dm_control faces) and K_f in ``[kf_min, kf_max]`` (values outside are clipped).
-- ``terminated`` only when the simulation diverged (the snake was reset, reward 0); goal tasks
-  end and restart inside the episode. ``info`` carries the goal, head position, curriculum level,
-  the step's task events and the task metrics.
+- ``step`` converts the task's :class:`~optionrl_envs.snake.tasks.TaskStep`: ``terminated``
+  only when the simulation diverged (the snake was reset, reward 0); goal tasks end and restart
+  inside the episode. ``info`` carries the goal, head position, curriculum level, the step's
+  events (``goal_reached``, ``goal_starved``, ``goal_missed``, ``goal_timed_out``, ``diverged``)
+  and the task metrics.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 from optionrl_envs.snake.actuation import ACTION_BOUND, check_action_bound
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.simulator import SnakeSim
+from optionrl_envs.snake.tasks import DIVERGED
 from optionrl_envs.tasks.curriculum import Curriculum
 from optionrl_envs.tasks.domain_randomization import DomainRandomizationConfig
 from optionrl_envs.tasks.goal_tracking import GoalTrackingConfig
@@ -88,12 +91,14 @@ class SoftSnakeGoalEnv(gym.Env):
         )
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (4 + 2 * n,), np.float32)
 
-    def _observation(self) -> tuple[np.ndarray, dict[str, Any]]:
-        obs = self.task.observe(self.sim)
+    def _convert(
+        self, obs: Mapping[str, np.ndarray], events: Mapping[str, np.ndarray]
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """The flat policy observation and the info dict of the (only) snake."""
         flat = np.concatenate([obs[key][0] for key in POLICY_KEYS]).astype(np.float32)
         info = {key: obs[key][0].copy() for key in ("goal", "head_position")}
         info["curriculum_level"] = int(obs["curriculum_level"][0, 0])
-        info |= {key: bool(obs[key][0, 0]) for key in EVENT_KEYS}
+        info |= {key: bool(flags[0]) for key, flags in events.items()}
         return flat, info | {"metrics": self.task.metrics()}
 
     def reset(
@@ -104,8 +109,8 @@ class SoftSnakeGoalEnv(gym.Env):
             self.task.seed(seed)
         self.sim.reset()
         self.task.reset(self.sim, np.arange(1), None)
-        obs, info = self._observation()
-        return obs, info | {"diverged": False}
+        no_events = dict.fromkeys((*EVENT_KEYS, DIVERGED), np.zeros(1, dtype=bool))
+        return self._convert(self.task.observe(self.sim), no_events)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         action = np.asarray(action, dtype=np.float64)
@@ -115,9 +120,8 @@ class SoftSnakeGoalEnv(gym.Env):
                 f"got {action.shape}"
             )
         action = np.clip(action, self.action_space.low, self.action_space.high)
-        diverged = self.sim.step(action[None, :-1], action[None, -1])
-        if diverged[0]:
-            self.task.reset(self.sim, np.arange(1), None)
-        reward = float(self.task.reward(self.sim)[0])
-        obs, info = self._observation()
-        return obs, reward, bool(diverged[0]), False, info | {"diverged": bool(diverged[0])}
+        self.sim.step(action[None, :-1], action[None, -1])
+        result = self.task.step(self.sim)
+        obs, info = self._convert(result.observation, result.events)
+        reward = float(result.reward[0])
+        return obs, reward, bool(result.terminated[0]), bool(result.truncated[0]), info

@@ -50,5 +50,7 @@ def record_video(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     # macro_block_size=1: keep the frame size as rendered (no silent resize to multiples of 16)
-    iio.imwrite(path, np.stack(frames).astype(np.uint8), fps=fps, codec="libx264", macro_block_size=1)
+    iio.imwrite(
+        path, np.stack(frames).astype(np.uint8), fps=fps, codec="libx264", macro_block_size=1
+    )
     return path
