@@ -28,6 +28,7 @@ from matplotlib.collections import LineCollection
 from omegaconf import DictConfig, OmegaConf
 
 from optionrl.apps.experiment import load_policy
+from optionrl.train.video import record_video
 from optionrl_envs.tasks.evaluation import (
     Trace,
     goal_env,
@@ -130,6 +131,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2400, help="control steps (20 per s)")
     parser.add_argument("--level", type=int, default=None, help="curriculum level (default: run's)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--video", action="store_true", help="also write trajectory.mp4 (offscreen: MUJOCO_GL=egl)"
+    )
     args = parser.parse_args()
     steps = 120 if args.quick else args.steps
     torch.set_num_threads(1)
@@ -138,6 +142,8 @@ def main() -> None:
     level = task.tracking.level if args.level is None else args.level
     with task.tracking.hold_level(level):
         trace = rollout_trace(env, policy, steps)
+        if args.video:  # a second rollout of the same length, one frame per step
+            print(record_video(env, policy, args.out / "trajectory.mp4", steps=steps))
     env.close()
     radius = task.tracking.tracker.curriculum.levels[level].goal_radius
     plot_trajresult(trace, radius, args.out / "trajresult.png")

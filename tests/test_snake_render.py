@@ -27,3 +27,20 @@ def test_render_small_image_shows_the_snake():
     r, g, b = (image[..., k].astype(int) for k in range(3))
     orange = (r > 150) & (r - b > 80) & (g > 60)  # the soft links' material
     assert orange.sum() > 20
+
+
+def test_goal_env_frame_shows_the_snake_and_its_goal():
+    reason = _gl_unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    from optionrl_envs.tasks.evaluation import goal_env
+    from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
+
+    env = make_snake_goal_env(1, load_curriculum("quick"), seed=0)
+    env.reset()
+    image = goal_env(env).render_frame()
+    assert image.shape == (480, 640, 3) and image.dtype == np.uint8
+    r, g, b = (image[..., k].astype(int) for k in range(3))
+    assert ((g > 150) & (g - r > 80) & (g - b > 50)).sum() > 50  # the green goal disc
+    assert ((r > 150) & (r - b > 80) & (g > 60)).sum() > 20  # the snake's orange links
+    env.close()

@@ -60,6 +60,7 @@ from optionrl_envs.checks import check_int
 from optionrl_envs.snake import sensors
 from optionrl_envs.snake.actuation import ACTION_BOUND
 from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.goal_view import GoalView
 from optionrl_envs.snake.model import build_model
 from optionrl_envs.snake.simulator import SnakeSim
 from optionrl_envs.snake.tasks import TaskStep, restart_diverged
@@ -253,6 +254,7 @@ class SnakeGoalEnv(SnakeEnv):
 
     def __init__(self, task: SnakeGoalTask, **kwargs: Any) -> None:
         super().__init__(config=task.snake_config, batch_size=task.batch_size, task=task, **kwargs)
+        self._view: GoalView | None = None  # made on the first render_frame()
 
     def task_state(self) -> dict[str, Any]:
         return self.task.state_dict()
@@ -262,6 +264,15 @@ class SnakeGoalEnv(SnakeEnv):
 
     def metrics(self) -> dict[str, float]:
         return self.task.metrics()
+
+    def render_frame(self) -> np.ndarray:
+        """Top-down RGB frame of the first snake with its goal marked (the ``render_frame``
+        hook of ``optionrl.train.video``; needs an offscreen GL backend, ``MUJOCO_GL=egl``)."""
+        if self._view is None:
+            self._view = GoalView()
+        head = sensors.head_position(self.sim.qpos)[0]
+        sim = self.sim
+        return self._view.frame(sim.models[0], sim.datas[0], head, self.task.tracking.goal[0])
 
     def _set_seed(self, seed: int | None) -> None:
         super()._set_seed(seed)
