@@ -20,7 +20,6 @@ import numpy as np
 import optionrl_envs
 from optionrl_envs.cpg import MatsuokaParams
 from optionrl_envs.cpg.analysis import oscillation_period, simulate
-from optionrl_envs.snake import SnakeSim
 
 DPI = 150
 REPO = Path(__file__).resolve().parents[1]
@@ -103,12 +102,6 @@ def cpg_period(params: MatsuokaParams, kf: float = 1.0, duration: float = 20.0) 
     if not math.isfinite(period):
         raise ValueError(f"the CPG does not oscillate at K_f = {kf} with params {params}.")
     return period
-
-
-def centre_of_mass_xy(sim: SnakeSim) -> np.ndarray:
-    """Planar centre of mass of each whole snake, (B, 2): MuJoCo's ``subtree_com`` of the world
-    body (the snake is the only moving body in the model)."""
-    return np.stack([d.subtree_com[0, :2] for d in sim.datas])
 
 
 def whole_period_velocity(

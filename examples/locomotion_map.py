@@ -21,7 +21,6 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import (
-    centre_of_mass_xy,
     cpg_period,
     make_parser,
     print_summary,
@@ -33,6 +32,7 @@ from _common import (
 from tqdm import tqdm
 
 from optionrl_envs.snake import SnakeConfig, SnakeSim
+from optionrl_envs.snake.sensors import com_position
 
 AMPLITUDE_RANGE = (0.4, 0.8)
 KF_RANGE = (0.45, 1.05)
@@ -89,13 +89,13 @@ def run_batch(
     sim = SnakeSim(config, batch)
     tonic = np.repeat(amplitude[:, None], 2 * config.n_links, axis=1)
     n_steps = int(np.ceil((run.transient + run.window) / config.control_timestep - 1e-9))
-    com = [centre_of_mass_xy(sim)[:, 0]]
+    com = [com_position(sim.datas)[:, 0]]
     diverged = np.zeros(batch, dtype=bool)
     for _ in range(n_steps):
         sim.begin_step(None, kf, tonic=tonic)
         sim.step_physics()
         diverged |= sim.end_step()
-        com.append(centre_of_mass_xy(sim)[:, 0])
+        com.append(com_position(sim.datas)[:, 0])
     t = np.arange(n_steps + 1) * config.control_timestep
     velocity = whole_period_velocity(
         t, np.stack(com), run.transient, run.window, kf * run.period_kf1

@@ -30,7 +30,6 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import (
-    centre_of_mass_xy,
     cpg_period,
     make_parser,
     print_summary,
@@ -41,6 +40,7 @@ from _common import (
 from tqdm import tqdm
 
 from optionrl_envs.snake import SnakeConfig, SnakeSim
+from optionrl_envs.snake.sensors import com_position
 
 PREFIX = "steering"
 DUTY_FRACTION = 1.0 / 12.0
@@ -139,7 +139,7 @@ def simulate_runs(config: SnakeConfig, period: float, duration: float) -> dict[s
     n_steps = int(np.ceil(duration / config.control_timestep - 1e-9))
     kf = np.ones(len(RUNS))
     sens = sim.sensors()
-    head, com, psi = [sens["head_position"]], [centre_of_mass_xy(sim)], [sens["psi"]]
+    head, com, psi = [sens["head_position"]], [com_position(sim.datas)], [sens["psi"]]
     diverged = np.zeros(len(RUNS), dtype=bool)
     for k in tqdm(range(n_steps), desc="steering", unit="step"):
         t_k = k * config.control_timestep
@@ -148,7 +148,7 @@ def simulate_runs(config: SnakeConfig, period: float, duration: float) -> dict[s
         diverged |= sim.end_step()
         sens = sim.sensors()
         head.append(sens["head_position"])
-        com.append(centre_of_mass_xy(sim))
+        com.append(com_position(sim.datas))
         psi.append(sens["psi"])
     return {
         "t": np.arange(n_steps + 1) * config.control_timestep,

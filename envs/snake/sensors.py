@@ -5,6 +5,9 @@ All functions take arrays with a leading batch dimension B and return float64 ar
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import mujoco
 import numpy as np
 
 from optionrl_envs.snake.model import SnakeLayout
@@ -44,3 +47,10 @@ def curvatures(qpos: np.ndarray, layout: SnakeLayout) -> np.ndarray:
 def chamber_pressures(act: np.ndarray, layout: SnakeLayout) -> np.ndarray:
     """Chamber pressures (psi units) [extensor1, flexor1, ...], (B, 2n): lagged actuator state."""
     return act[:, layout.chamber_act]
+
+
+def com_position(datas: Sequence[mujoco.MjData]) -> np.ndarray:
+    """Planar centre of mass of each whole snake, (B, 2): MuJoCo's ``subtree_com`` of body 1,
+    the head's free body, whose subtree is the whole snake (computed by ``mj_forward`` /
+    ``mj_step``)."""
+    return np.stack([d.subtree_com[1, :2] for d in datas])

@@ -80,11 +80,6 @@ EVENT_KEYS = tuple(f"goal_{name}" for name in TASK_OUTCOMES)
 NEUTRAL_TONIC = 0.5  # u^e = sigmoid(0)
 
 
-def com_position(sim: SnakeSim) -> np.ndarray:
-    """Planar centre of mass of every snake, (B, 2): MuJoCo's subtree COM of the head body."""
-    return np.stack([d.subtree_com[1, :2] for d in sim.datas])
-
-
 class SnakeGoalTask:
     """Goal tracking with a curriculum, failures and domain randomisation for B snakes.
 
@@ -170,7 +165,7 @@ class SnakeGoalTask:
                 self.dr_values[name][i] = value
         head, heading = sensors.head_position(sim.qpos), sensors.heading(sim.qpos)
         self.tracking.new_goals(rows, head, heading)
-        self._prev_com[rows] = com_position(sim)[rows]
+        self._prev_com[rows] = sensors.com_position(sim.datas)[rows]
         m = self.tracking.measure(head, np.zeros_like(head), heading)
         obs = self._obs
         obs["goal_state"][rows] = 0.0
@@ -202,7 +197,7 @@ class SnakeGoalTask:
         """One :meth:`GoalTracking.step` of the ``active`` snakes from the COM velocity over the
         control interval; record its observation parts. Returns the tracking step's output."""
         head, heading = sensors.head_position(sim.qpos), sensors.heading(sim.qpos)
-        com = com_position(sim)
+        com = sensors.com_position(sim.datas)
         velocity = (com - self._prev_com) / self.tracking.control_dt
         self._prev_com = com
         out = self.tracking.step(head, velocity, heading, active=active)
