@@ -31,3 +31,23 @@ def test_without_features_n_options_is_given_or_defaults():
     assert OptionTable.from_config(compose_config(["algo.n_options=3"])).n_options == 3
     assert OptionTable.from_config(compose_config([])).n_options == DEFAULT_N_OPTIONS
     assert OptionTable.from_config(compose_config(["algo=ppo"])) is None
+
+
+@pytest.mark.parametrize(
+    ("distribution", "name"), [("tanh_normal", "TanhNormal"), ("normal", "IndependentNormal")]
+)
+def test_flat_ppo_honours_algo_distribution(distribution, name):
+    from optionrl.apps.experiment import build_experiment
+
+    cfg = compose_config(["algo=ppo", f"algo.distribution={distribution}", "env.num_envs=1"])
+    experiment = build_experiment(cfg, with_eval_env=False)
+    td = experiment.env.reset()
+    assert type(experiment.algorithm.policy.get_dist(td)).__name__ == name
+    experiment.close()
+
+
+def test_flat_ppo_refuses_an_unknown_distribution():
+    from optionrl.apps.experiment import build_experiment
+
+    with pytest.raises(ValueError, match=r"algo\.distribution must be 'tanh_normal' or 'normal'"):
+        build_experiment(compose_config(["algo=ppo", "algo.distribution=beta"]))

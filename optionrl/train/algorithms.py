@@ -20,7 +20,7 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequ
 from torch import nn
 from torchrl.data import Categorical, TensorSpec
 from torchrl.envs import EnvBase
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import LossModule, ValueEstimators
 
 from optionrl.modules import OptionAgent, OptionFeature, build_option_agent
@@ -169,7 +169,9 @@ def build_ppo_algorithm(
     observation_keys: Sequence[str],
     action_key: str = "action",
 ) -> Algorithm:
-    """Flat PPO baseline: Gaussian (tanh-squashed) or categorical actor and a value MLP."""
+    """Flat PPO baseline: a categorical actor for discrete actions, else a Gaussian one whose
+    ``cfg["distribution"]`` is ``"tanh_normal"`` (squashed into the action bounds, the default)
+    or ``"normal"`` (unbounded), as for the option agent; and a value MLP."""
     obs_keys = list(observation_keys)
     in_dim = _flat_input_dim(observation_shapes(env, obs_keys))
     hidden = list(cfg["hidden"])
@@ -199,12 +201,23 @@ def build_ppo_algorithm(
             ),
             NormalParamExtractor(),
         )
+        distribution = cfg.get("distribution", "tanh_normal")
+        if distribution == "tanh_normal":
+            space = action_spec.space
+            dist_class, dist_kwargs = TanhNormal, {"low": space.low, "high": space.high}
+        elif distribution == "normal":
+            dist_class, dist_kwargs = IndependentNormal, {}
+        else:
+            raise ValueError(
+                f"algo.distribution must be 'tanh_normal' or 'normal' for continuous actions, "
+                f"got {distribution!r}"
+            )
         actor = ProbabilisticActor(
             TensorDictModule(net, in_keys=obs_keys, out_keys=["loc", "scale"]),
             in_keys=["loc", "scale"],
             spec=action_spec,
-            distribution_class=TanhNormal,
-            distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+            distribution_class=dist_class,
+            distribution_kwargs=dist_kwargs,
             return_log_prob=True,
         )
     critic = ValueOperator(
