@@ -8,12 +8,15 @@ like Four Rooms or the snake.
 from __future__ import annotations
 
 import functools
+import math
 from typing import Any
 
+import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import (
     Compose,
+    DoubleToFloat,
     EnvBase,
     ParallelEnv,
     RewardSum,
@@ -24,6 +27,7 @@ from torchrl.envs import (
 
 from optionrl.apps.options import OptionTable
 from optionrl.apps.schema import ConfigError
+from optionrl.normalization import ObservationNormalization, RewardScaling
 from optionrl.stages import StageSchedule
 from optionrl.train.algorithms import (
     ALGORITHMS,
@@ -42,14 +46,70 @@ def _instantiate_env(factory_cfg: DictConfig) -> EnvBase:
     return instantiate(factory_cfg)
 
 
+def _has_float64(env: EnvBase) -> bool:
+    """Whether any leaf of ``env``'s specs (observations, reward, done, actions, state) is
+    float64; MLPs are float32, so such entries are cast (``DoubleToFloat``)."""
+    specs = (env.output_spec, env.input_spec)
+    return any(leaf.dtype == torch.float64 for spec in specs for leaf in spec.values(True, True))
+
+
+def _positive(env_cfg: DictConfig, key: str, default: float, *, nullable: bool) -> float | None:
+    """``env.<key>`` (``default`` when absent): a finite number > 0, or null if ``nullable``."""
+    value = env_cfg.get(key, default)
+    if value is None and nullable:
+        return None
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    if not (ok and math.isfinite(value) and value > 0):
+        expected = "a finite number > 0" + (" or null (no clipping)" if nullable else "")
+        raise ConfigError(f"env.{key} must be {expected}, got {value!r}")
+    return float(value)
+
+
+def _normalization_transforms(env_cfg: DictConfig) -> tuple[list[Any], list[Any]]:
+    """``(observation transforms, reward transforms)`` of ``env.normalize_observations`` and
+    ``env.scale_rewards`` (both off when absent; ``optionrl/normalization.py``)."""
+    observation, reward = [], []
+    if env_cfg.get("normalize_observations", False):
+        observation.append(
+            ObservationNormalization(
+                list(env_cfg.observation_keys),
+                clip=_positive(env_cfg, "observation_clip", 10.0, nullable=True),
+                epsilon=_positive(env_cfg, "observation_epsilon", 1e-8, nullable=False),
+            )
+        )
+    if env_cfg.get("scale_rewards", False):
+        gamma = env_cfg.get("reward_gamma")
+        if not (isinstance(gamma, int | float) and not isinstance(gamma, bool) and 0 <= gamma <= 1):
+            raise ConfigError(
+                f"env.reward_gamma must be in [0, 1] with env.scale_rewards=true (the discount "
+                f"of the return whose std scales the reward; conf/env/gym.yaml uses "
+                f"${{algo.gamma}}), got {gamma!r}"
+            )
+        reward.append(
+            RewardScaling(
+                float(gamma),
+                clip=_positive(env_cfg, "reward_clip", 10.0, nullable=True),
+                epsilon=_positive(env_cfg, "reward_epsilon", 1e-8, nullable=False),
+            )
+        )
+    return observation, reward
+
+
 def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBase:
-    """Base env (batched as configured) + ``transforms`` + StepCounter, RewardSum (+ options)."""
+    """Base env (batched as configured) + [``DoubleToFloat``] + ``transforms`` +
+    [``ObservationNormalization``] + StepCounter, RewardSum + [``RewardScaling``] (+ options).
+
+    ``DoubleToFloat`` is added whenever the base env's specs hold float64 entries (MuJoCo
+    Gymnasium envs emit float64 observations), so every env meets the float32 networks.
+    Reward scaling comes after ``RewardSum``: logged episode returns stay in the env's units.
+    """
     batching = env_cfg.batching
     if batching in ("serial", "parallel") and not int(env_cfg.num_envs) >= 1:
         raise ConfigError(
             f"env.num_envs must be >= 1 with env.batching={batching}, got {env_cfg.num_envs}; "
             "set the number of envs to step in the batch"
         )
+    observation_norm, reward_scaling = _normalization_transforms(env_cfg)
     factory = functools.partial(_instantiate_env, env_cfg.factory)
     if batching == "native" or batching == "single":
         base = factory()
@@ -59,8 +119,9 @@ def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBa
         base = ParallelEnv(int(env_cfg.num_envs), factory)
     else:
         raise ValueError(f"env.batching must be one of {BATCHING}, got {batching!r}")
-    transforms = [instantiate(t) for t in env_cfg.get("transforms") or []]
-    transforms += [StepCounter(), RewardSum()]
+    transforms = [DoubleToFloat()] if _has_float64(base) else []
+    transforms += [instantiate(t) for t in env_cfg.get("transforms") or []]
+    transforms += [*observation_norm, StepCounter(), RewardSum(), *reward_scaling]
     if n_options is not None:
         transforms.append(make_option_transforms(n_options))
     env = TransformedEnv(base, Compose(*transforms))
