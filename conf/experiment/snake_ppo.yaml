@@ -12,12 +12,6 @@ total_frames: 5_000_000
 algo:
   hidden: [128, 128]
   critic_lr: 5.0e-4
-  loss:
-    # Advantage normalisation off for the snake, in PPOC and PPO alike (PPOC's recorded runs in
-    # docs/snake_results.md had it off, the PPO ablation there had it on): measured on experiment=snake_quick, seed 0, 81,920
-    # frames, with it on PPOC reached level 1 at 0.092 reward/step, with it off level 2 at 0.19
-    # (uniformly random actions: level 1, 0.085).
-    normalize_advantage: false
 env:
   num_envs: 4
   option_features: null

@@ -13,11 +13,6 @@ defaults:
 total_frames: 5_000_000
 algo:
   loss:
-    # Advantage normalisation off for the snake, in PPOC and PPO alike (PPOC's recorded runs in
-    # docs/snake_results.md had it off, the PPO ablation there had it on): measured on experiment=snake_quick, seed 0, 81,920
-    # frames, with it on PPOC reached level 1 at 0.092 reward/step, with it off level 2 at 0.19
-    # (uniformly random actions: level 1, 0.085).
-    normalize_advantage: false
     # Deliberation cost xi of the termination loss beta (Q - V + xi) is a margin on Q - V, whose
     # scale here is ~ reward / (1 - gamma) ~ 50: with the default 0.01 the options switched on 96%
     # of the steps (a 40,960-frame run with the |v_g| reward); 0.5 gave options lasting ~18 steps
