@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from scipy.stats import spearmanr
 
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.openloop import forward_and_sideways, rollout_tonic
@@ -40,6 +39,10 @@ def speed_table(
 
 
 def main(argv: list[str] | None = None) -> np.ndarray:
+    """Print the table with each row's Spearman correlation with K_f (needs scipy: the dev
+    extra; the importable ``speed_table`` does not)."""
+    from scipy.stats import spearmanr
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--amplitudes", default="0.4,0.5,0.6,0.8,1.0")
     parser.add_argument("--kfs", default="0.45,0.6,0.75,0.9,1.0,1.05")
