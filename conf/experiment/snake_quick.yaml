@@ -6,7 +6,7 @@
 # physical episode 0.20 / 0.45 / 0.54 reward per step. Uniformly random actions stay at level 1 with 0.095
 # per step over 122,880 frames (python -m optionrl_envs.tasks.benchmark --baseline 122880
 # --curriculum paper --num-envs 8 --max-steps 1000). At 81,920 frames (this preset's length
-# until then) seed 0 was still at level 1 with 0.087 per step, no better than random: the
+# until then) seed 0 was still at level 1 with 0.092 per step, no better than random: the
 # learning curve takes off between 100k and 130k frames.
 defaults:
   - snake_ppoc
