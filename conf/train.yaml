@@ -34,6 +34,11 @@ collector:
   # Reset every env at the start of each batch (makes resumed runs bit-identical; off for
   # long-horizon tasks whose episodes span batches).
   reset_at_each_iter: false
+  # single: collect in this process. multi: `workers` processes (TorchRL MultiSyncCollector),
+  # each stepping env.num_envs / workers envs with a copy of the policy, seeded from `seed`;
+  # the learner stays here. Each worker has its own task state (e.g. its own curriculum).
+  backend: single
+  workers: 2 # used by backend=multi; must divide env.num_envs
 
 checkpoint:
   every: 10 # iterations; the last one is always written

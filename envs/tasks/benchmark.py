@@ -21,12 +21,30 @@ must beat. With ``--num-envs 16 --steps 600`` on the paper curriculum: nominal s
 OptionGAE -> epochs of minibatches, no evaluation) at ``B = --num-envs`` and, in the same
 process right after, the env alone at the same ``B``; it prints both rates and their ratio (the
 share of the loop's wall time spent simulating; the rest is inference, GAE and the updates).
+
+``--loop EXPERIMENT --setups`` compares the ways of using the machine's cores side by side:
+each of :data:`LOOP_SETUPS` (one core; the batch's physics on 2 threads; 2 collector worker
+processes, ``collector.backend=multi``, with the learner on 1 or 2 torch threads) for the whole
+training loop and each of :data:`ENV_SETUPS` for the env alone
+(the experiment's env with random actions; for ``multi``, 2 processes of ``B / 2`` envs each
+stepping at once), ``--repeats`` times interleaved (setup order rotated each round, every
+measurement in a fresh process) so that load from other jobs hits all setups alike; it prints the
+median frames/s and peak RSS (the process and its children) of each, the speedups over one core
+and loop/env at the same core count, and with ``--json`` one JSON object as the last line
+(``loop_fps_one_core``, ``loop_fps_all_cores``, ``env_fps_all_cores``, ...).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import threading
 import time
+from pathlib import Path
 
 import torch
 
@@ -127,6 +145,229 @@ def loop_and_env(
     return {"loop": loop, "env": throughput(num_envs, steps, curriculum)}
 
 
+MULTI = ["collector.backend=multi", "collector.workers=2"]
+#: Training-loop setups of ``--loop --setups``: name -> (overrides, torch threads of the learner,
+#: the :data:`ENV_SETUPS` entry using the same cores).
+LOOP_SETUPS = {
+    "one_core": ([], 1, "one_core"),
+    "physics_threads": (["env.factory.physics_threads=2"], 1, "physics_threads"),
+    "multi": (MULTI, 1, "multi"),
+    "multi_torch2": (MULTI, 2, "multi"),  # the learner on 2 threads while the workers wait
+}
+#: Env-alone setups: name -> (processes stepping ``B / processes`` envs each, physics threads).
+ENV_SETUPS = {"one_core": (1, 1), "physics_threads": (1, 2), "multi": (2, 1)}
+
+
+def tree_rss_mb(pid: int) -> float:
+    """Resident memory of process ``pid`` and all its descendants, in MiB (Linux /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        todo += children.get(p, [])
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1])
+        except OSError:
+            continue
+    return total / 1024
+
+
+class PeakRSS:
+    """Samples :func:`tree_rss_mb` of this process every ``interval`` s; ``peak`` is the max."""
+
+    def __init__(self, interval: float = 0.25) -> None:
+        self.peak, self._stop = 0.0, threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(interval,), daemon=True)
+
+    def _run(self, interval: float) -> None:
+        while not self._stop.is_set():
+            self.peak = max(self.peak, tree_rss_mb(os.getpid()))
+            self._stop.wait(interval)
+
+    def __enter__(self) -> PeakRSS:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, tree_rss_mb(os.getpid()))
+
+
+def busy_cpu_seconds() -> float:
+    """CPU seconds the whole machine spent busy (not idle or waiting), from /proc/stat."""
+    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return (sum(fields) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def own_cpu_seconds() -> float:
+    """CPU seconds of this process and its reaped children."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def _experiment_env(experiment: str, num_envs: int, physics_threads: int):
+    """The experiment's env factory (``env.factory``) with ``num_envs`` envs, no trainer."""
+    from hydra.utils import instantiate
+
+    from optionrl.apps.train import compose_config
+
+    overrides = [f"experiment={experiment}", f"env.num_envs={num_envs}"]
+    cfg = compose_config(overrides)
+    if "physics_threads" in cfg.env.factory:
+        cfg = compose_config([*overrides, f"env.factory.physics_threads={physics_threads}"])
+    return instantiate(cfg.env.factory)
+
+
+def _env_steps(experiment, num_envs, physics_threads, steps, seed, barrier=None, out=None):
+    """Frames/s of the experiment's env stepping ``steps`` random actions (after one warm-up
+    step); waits at ``barrier`` (if any) before the clock starts, puts the rate on ``out``."""
+    torch.set_num_threads(1)
+    env = _experiment_env(experiment, num_envs, physics_threads)
+    env.set_seed(seed)
+    td = env.reset()
+    td.update(env.full_action_spec.rand())
+    _, td = env.step_and_maybe_reset(td)
+    if barrier is not None:
+        barrier.wait()
+    start = time.perf_counter()
+    for _ in range(steps):
+        td.update(env.full_action_spec.rand())
+        _, td = env.step_and_maybe_reset(td)
+    rate = env.batch_size.numel() * steps / (time.perf_counter() - start)
+    if out is not None:
+        out.put(rate)
+    return rate
+
+
+def env_fps(experiment: str, num_envs: int, steps: int, processes: int, threads: int) -> float:
+    """Frames/s of the experiment's env alone: ``processes`` processes of ``num_envs /
+    processes`` envs each, stepping at once (their summed rate), ``threads`` physics threads."""
+    if processes == 1:
+        return _env_steps(experiment, num_envs, threads, steps, seed=0)
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    barrier, out = ctx.Barrier(processes), ctx.Queue()
+    args = (experiment, num_envs // processes, threads, steps)
+    procs = [
+        ctx.Process(target=_env_steps, args=(*args, i, barrier, out)) for i in range(processes)
+    ]
+    for p in procs:
+        p.start()
+    rates = [out.get(timeout=600) for _ in procs]
+    for p in procs:
+        p.join()
+    return sum(rates)
+
+
+def measure_setup(kind: str, setup: str, experiment: str, num_envs: int, amount: int) -> dict:
+    """One measurement of ``--loop --setups`` in this process: frames/s and peak RSS (MiB) of
+    the training loop (``kind="loop"``, ``amount`` iterations) or of the env alone
+    (``"env"``, ``amount`` steps) under ``setup``."""
+    start = time.monotonic(), busy_cpu_seconds(), own_cpu_seconds()
+    with PeakRSS() as rss:
+        if kind == "loop":
+            from optionrl.apps.train import compose_config
+            from optionrl.train.benchmark import frames_per_second
+
+            overrides, torch_threads, _ = LOOP_SETUPS[setup]
+            per_batch = int(compose_config([f"experiment={experiment}"]).collector.frames_per_batch)
+            fps = frames_per_second(
+                experiment,
+                amount * per_batch,
+                threads=torch_threads,
+                overrides=[f"env.num_envs={num_envs}", *overrides],
+            )
+        else:
+            fps = env_fps(experiment, num_envs, amount, *ENV_SETUPS[setup])
+    end = time.monotonic(), busy_cpu_seconds(), own_cpu_seconds()
+    wall, busy, own = (b - a for a, b in zip(start, end, strict=True))
+    # cores kept busy by other jobs meanwhile: the share of the machine this setup did not get
+    return {"fps": fps, "peak_rss_mb": rss.peak, "other_cores": max(busy - own, 0.0) / wall}
+
+
+def _measure_in_subprocess(*args) -> dict:
+    code = (
+        "import json, sys; from optionrl_envs.tasks.benchmark import measure_setup; "
+        "print(json.dumps(measure_setup(*json.loads(sys.argv[1]))))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, json.dumps(args)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"measurement {args} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def compare_setups(
+    experiment: str,
+    num_envs: int,
+    iterations: int,
+    steps: int,
+    repeats: int,
+    max_other_cores: float | None = None,
+    retries: int = 5,
+) -> dict[str, float]:
+    """Median frames/s and peak RSS of every setup of :data:`LOOP_SETUPS`, loop and env alone,
+    measured ``repeats`` times interleaved (the order rotates each round); ``physics_threads``
+    only for an env factory that takes them. A sample during which other jobs kept more than
+    ``max_other_cores`` cores busy is taken again (at most ``retries`` times, 30 s apart)."""
+    from optionrl.apps.train import compose_config
+
+    factory = compose_config([f"experiment={experiment}"]).env.factory
+    threads = "physics_threads" in factory
+    names = [n for n in LOOP_SETUPS if n != "physics_threads" or threads]
+    runs = [("loop", n) for n in names]
+    runs += [("env", n) for n in ENV_SETUPS if n != "physics_threads" or threads]
+    samples: dict[tuple[str, str], list[dict]] = {run: [] for run in runs}
+    for r in range(repeats):
+        for kind, name in runs[r % len(runs) :] + runs[: r % len(runs)]:
+            amount = iterations if kind == "loop" else steps
+            for attempt in range(retries + 1):
+                sample = _measure_in_subprocess(kind, name, experiment, num_envs, amount)
+                busy = max_other_cores is not None and sample["other_cores"] > max_other_cores
+                print(
+                    f"  round {r + 1}: {kind} {name}: {sample['fps']:.0f} frames/s (other jobs "
+                    f"kept {sample['other_cores']:.2f} cores busy)"
+                    + (", taken again" if busy and attempt < retries else ""),
+                    flush=True,
+                )
+                if not busy or attempt == retries:
+                    break
+                time.sleep(30)
+            samples[kind, name].append(sample)
+    out: dict[str, float] = {}
+    for (kind, name), values in samples.items():
+        out[f"{kind}_fps/{name}"] = statistics.median(v["fps"] for v in values)
+        out[f"{kind}_peak_rss_mb/{name}"] = max(v["peak_rss_mb"] for v in values)
+        out[f"{kind}_fps_samples/{name}"] = [round(v["fps"], 1) for v in values]
+        out[f"{kind}_other_cores/{name}"] = [round(v["other_cores"], 2) for v in values]
+    for name in names:
+        out[f"loop_speedup/{name}"] = out[f"loop_fps/{name}"] / out["loop_fps/one_core"]
+        env_name = LOOP_SETUPS[name][2]
+        out[f"loop_over_env/{name}"] = out[f"loop_fps/{name}"] / out[f"env_fps/{env_name}"]
+    out |= {
+        "loop_fps_one_core": out["loop_fps/one_core"],
+        "loop_fps_all_cores": out["loop_fps/multi"],
+        "env_fps_one_core": out["env_fps/one_core"],
+        "env_fps_all_cores": out["env_fps/multi"],
+    }
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100, help="control steps per batch size")
@@ -136,6 +377,14 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=500)
     parser.add_argument("--loop", metavar="EXPERIMENT", help="time this training experiment")
     parser.add_argument("--iterations", type=int, default=5, help="training iterations (--loop)")
+    parser.add_argument("--setups", action="store_true", help="compare LOOP_SETUPS (--loop)")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds (--setups)")
+    parser.add_argument("--json", action="store_true", help="end with a JSON line (--setups)")
+    parser.add_argument(
+        "--max-other-cores",
+        type=float,
+        help="retake a sample during which other jobs kept more cores busy (--setups)",
+    )
     parser.add_argument("--steer", type=float, metavar="GAIN", help="run a = GAIN * theta_g")
     parser.add_argument("--levels", type=int, nargs="+", default=[0], help="levels (--steer)")
     parser.add_argument("--nominal", action="store_true", help="DR off (--steer)")
@@ -145,6 +394,27 @@ def main() -> None:
             args.steer, args.levels, args.steps, args.num_envs[0], args.curriculum, not args.nominal
         )
         print(" ".join(f"level {k}: success {v:.2f}" for k, v in rates.items()))
+        return
+    if args.loop and args.setups:
+        b = args.num_envs[0]
+        result = compare_setups(
+            args.loop, b, args.iterations, args.steps, args.repeats, args.max_other_cores
+        )
+        print(
+            f"B={b}, {args.iterations} iterations / {args.steps} env steps, median of "
+            f"{args.repeats} interleaved rounds:"
+        )
+        for name in [n for n in LOOP_SETUPS if f"loop_fps/{n}" in result]:
+            print(
+                f"  {name:16s} loop {result[f'loop_fps/{name}']:6.0f} frames/s "
+                f"(x{result[f'loop_speedup/{name}']:.2f}, peak RSS "
+                f"{result[f'loop_peak_rss_mb/{name}']:.0f} MiB)   env alone "
+                f"{result[f'env_fps/{LOOP_SETUPS[name][2]}']:6.0f} frames/s (peak RSS "
+                f"{result[f'env_peak_rss_mb/{LOOP_SETUPS[name][2]}']:.0f} MiB)   loop/env "
+                f"{result[f'loop_over_env/{name}']:.2f}"
+            )
+        if args.json:
+            print(json.dumps(result))
         return
     if args.loop:
         b = args.num_envs[0]

@@ -9,12 +9,13 @@ the algorithm, the schedule and the checkpoint's compatibility record.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl.envs import EnvBase
 
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, compat_signature
@@ -50,6 +51,9 @@ SETTINGS_KEYS = {
     "eval_episodes": "eval.episodes",
     "eval_max_steps": "eval.max_steps",
     "progress_bar": "progress_bar",
+    "collector_backend": "collector.backend",
+    "collector_workers": "collector.workers",
+    "seed": "seed",
 }
 
 
@@ -71,10 +75,31 @@ class Experiment:
                 env.close()
 
 
-def train_settings(cfg: DictConfig) -> TrainSettings:
-    """The loop settings of ``cfg`` (:data:`SETTINGS_KEYS`)."""
-    values = {name: OmegaConf.select(cfg, key) for name, key in SETTINGS_KEYS.items()}
-    return TrainSettings(**values, eval_seed=int(cfg.seed) + EVAL_SEED_OFFSET)
+def build_worker_env(cfg: DictConfig, n_options: int | None, num_envs: int, seed: int) -> EnvBase:
+    """One collector worker's env (``collector.backend=multi``): ``cfg``'s env with
+    ``env.num_envs = num_envs``, seeded ``seed``."""
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        cfg.env.num_envs = num_envs
+    return build_env(cfg.env, n_options=n_options, seed=seed)
+
+
+def train_settings(cfg: DictConfig, n_options: int | None = None) -> TrainSettings:
+    """The loop settings of ``cfg`` (:data:`SETTINGS_KEYS`); the collector workers' env factory
+    builds ``cfg``'s env with ``n_options`` options."""
+    # a key absent from cfg (a checkpoint's config from before the key existed) keeps the
+    # TrainSettings default
+    absent = object()
+    values = {
+        name: value
+        for name, key in SETTINGS_KEYS.items()
+        if (value := OmegaConf.select(cfg, key, default=absent)) is not absent
+    }
+    return TrainSettings(
+        **values,
+        eval_seed=int(cfg.seed) + EVAL_SEED_OFFSET,
+        worker_env=functools.partial(build_worker_env, cfg, n_options),
+    )
 
 
 def build_experiment(
@@ -106,7 +131,7 @@ def build_experiment(
         eval_env=eval_env,
         algorithm=algorithm,
         schedule=build_schedule(cfg, options),
-        settings=train_settings(cfg),
+        settings=train_settings(cfg, n_options),
         options=options,
         compat=compat_signature(cfg, env, n_options),
     )

@@ -19,6 +19,8 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from optionrl.train.collectors import BACKENDS
+
 
 class ConfigError(ValueError):
     """A config value is out of range or inconsistent; the message names the key."""
@@ -28,6 +30,8 @@ class ConfigError(ValueError):
 class CollectorConfig:
     frames_per_batch: int = 2048
     reset_at_each_iter: bool = False
+    backend: str = "single"
+    workers: int = 2
 
 
 @dataclass
@@ -117,6 +121,8 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "max_iterations": (_at_least(1), ">= 1 or null (no limit)"),
     "max_minutes": (_positive, "> 0 or null (no limit)"),
     "collector.frames_per_batch": (_at_least(1), ">= 1"),
+    "collector.backend": (lambda v: v in BACKENDS, f"one of {', '.join(BACKENDS)}"),
+    "collector.workers": (_at_least(1), ">= 1 (processes of collector.backend=multi)"),
     "checkpoint.every": (_at_least(1), ">= 1 (iterations)"),
     "checkpoint.keep_every": (_at_least(1), ">= 1 or null (keep only last.pt)"),
     "eval.every": (_at_least(0), ">= 0 (0 disables evaluation)"),

@@ -3,7 +3,8 @@
 :meth:`Trainer.train` is the readable loop; everything else is machinery behind named methods.
 Resuming (:meth:`Trainer.load`) restores model, optimiser, stage schedule, counters, RNG states,
 env task state (:mod:`optionrl.train.task_hooks`) and the logger, so a killed run continues where
-its last checkpoint left it; with ``reset_at_each_iter=True`` the continuation is bit-identical.
+its last checkpoint left it; with ``reset_at_each_iter=True`` the continuation is bit-identical
+(with ``collector.backend=multi`` too, for the same worker count: :mod:`optionrl.train.collectors`).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import logging
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,7 @@ from optionrl.train.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
+from optionrl.train.collectors import BACKENDS, MultiProcessCollector, make_multi_collector
 from optionrl.train.diagnostics import episode_stats, option_stats
 from optionrl.train.loggers import log_scalars
 from optionrl.train.signals import GracefulStop
@@ -64,11 +66,25 @@ class TrainSettings:
     eval_max_steps: int = 1000
     eval_seed: int = 10_000
     progress_bar: bool = True
+    #: ``single``: one collector in this process; ``multi``: ``collector_workers`` processes
+    #: (:mod:`optionrl.train.collectors`), whose env seeds derive from ``seed``.
+    collector_backend: str = "single"
+    collector_workers: int = 1
+    seed: int = 0
+    #: ``(num_envs, seed) -> env`` building one worker's env (needed by ``multi``; set by
+    #: ``optionrl.apps.experiment.build_experiment``).
+    worker_env: Callable[[int, int], EnvBase] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         for name in ("total_frames", "frames_per_batch", "epochs", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.collector_backend not in BACKENDS:
+            raise ValueError(
+                f"collector.backend must be one of {BACKENDS}, got {self.collector_backend!r}"
+            )
+        if self.collector_workers < 1:
+            raise ValueError(f"collector.workers must be >= 1, got {self.collector_workers}")
         if self.max_minutes is not None and self.max_minutes <= 0:
             raise ValueError(f"max_minutes must be > 0 or null, got {self.max_minutes}")
         if self.minibatch_size is not None and self.minibatch_size < 1:
@@ -168,6 +184,7 @@ class Trainer:
         self.last_metrics: dict[str, float] = {}
         self.stop_reason: str | None = None  # why the last invocation ended (see finished())
         self._pending: dict[str, Any] | None = None  # RNG/env state applied after collector init
+        self._workers: MultiProcessCollector | None = None  # the multi backend's collector
         self._apply_stage()
 
     # ------------------------------------------------------------------ the loop
@@ -216,8 +233,27 @@ class Trainer:
         return None
 
     def _train(self, stop: GracefulStop) -> dict[str, float]:
-        s = self.settings
         collector = self._make_collector()
+        try:
+            self._loop(collector, stop)
+        finally:
+            collector.shutdown()  # (multi: the workers' last state is kept for the checkpoint)
+        if stop.signal is not None:
+            self.last_metrics["stopped_by_signal"] = float(stop.signal)
+        path = self.save()
+        if stop.signal is not None:
+            log.warning(
+                "stopped by %s at %d frames; checkpoint %s; continue with resume=%s (or "
+                "resume=auto with the same run_dir)",
+                signal.Signals(stop.signal).name,
+                self.frames,
+                path,
+                path,
+            )
+        return self.last_metrics
+
+    def _loop(self, collector: Collector, stop: GracefulStop) -> None:
+        s = self.settings
         bar = tqdm(total=s.total_frames, initial=self.frames, disable=not s.progress_bar)
         start, start_wall_time, clock = self.iteration, self.wall_time, time.monotonic()
         shown: dict[str, str] = {}  # the progress bar's last finished return and task level
@@ -253,20 +289,6 @@ class Trainer:
             if last:
                 break
         bar.close()
-        collector.shutdown()
-        if stop.signal is not None:
-            self.last_metrics["stopped_by_signal"] = float(stop.signal)
-        path = self.save()
-        if stop.signal is not None:
-            log.warning(
-                "stopped by %s at %d frames; checkpoint %s; continue with resume=%s (or "
-                "resume=auto with the same run_dir)",
-                signal.Signals(stop.signal).name,
-                self.frames,
-                path,
-                path,
-            )
-        return self.last_metrics
 
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
         """Advantages on the batch, then ``epochs`` passes of shuffled minibatches."""
@@ -305,13 +327,15 @@ class Trainer:
         metrics = episode_stats(batch)
         if self.algorithm.n_options is not None:
             metrics |= option_stats(batch, self.algorithm.n_options)
+        if self._workers is not None:
+            return metrics | self._workers.task_metrics(batch)
         return metrics | task_metrics(self.env, batch)
 
     def evaluate(self) -> dict[str, float]:
         """Deterministic evaluation on the eval env, on the training env's current task."""
         if self.eval_env is None:
             return {}
-        restore_task_state(self.eval_env, collect_task_state(self.env))
+        restore_task_state(self.eval_env, self._env_task_state())
         self.eval_env.set_seed(self.settings.eval_seed)
         return evaluate(
             self.eval_env,
@@ -325,7 +349,7 @@ class Trainer:
         if self.algorithm.agent is not None:
             self.schedule.apply(self.algorithm.agent)
 
-    def _make_collector(self) -> Collector:
+    def _make_collector(self) -> Collector | MultiProcessCollector:
         s = self.settings
         remaining = s.total_frames - self.frames
         if remaining < s.frames_per_batch:
@@ -333,6 +357,8 @@ class Trainer:
                 f"nothing left to train: {self.frames} of total_frames={s.total_frames} done "
                 f"(frames_per_batch={s.frames_per_batch}); raise total_frames to continue"
             )
+        if s.collector_backend == "multi":
+            return self._make_multi_collector(remaining)
         collector = Collector(
             self.env,
             self.algorithm.policy,
@@ -347,7 +373,47 @@ class Trainer:
             self._pending = None
         return collector
 
+    def _make_multi_collector(self, remaining: int) -> MultiProcessCollector:
+        s = self.settings
+        self._workers = make_multi_collector(
+            self.env,
+            self.algorithm.policy,
+            s.worker_env,
+            workers=s.collector_workers,
+            seed=s.seed,
+            frames_per_batch=s.frames_per_batch,
+            total_frames=remaining,
+            reset_at_each_iter=s.reset_at_each_iter,
+        )
+        if self._pending is not None:
+            set_rng_state(self._pending["rng"])
+            try:
+                self._workers.load_worker_states(self._pending["collector_workers"])
+            except BaseException:
+                self._workers.shutdown()
+                raise
+            self._pending = None
+        return self._workers
+
+    def _worker_states(self) -> list[dict[str, Any]] | None:
+        """Each worker's task and RNG states (multi backend; None for single)."""
+        if self.settings.collector_backend != "multi":
+            return None
+        if self._workers is not None:
+            return self._workers.worker_states()
+        return self._pending["collector_workers"] if self._pending else []
+
+    def _env_task_state(self, workers: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+        """The env task state that checkpoints hold and evaluation starts from: the env's
+        (single backend) or worker 0's (multi; every worker's is under ``collector_workers``)."""
+        if self.settings.collector_backend != "multi":
+            return collect_task_state(self.env)
+        workers = self._worker_states() if workers is None else workers
+        return workers[0]["task_state"] if workers else collect_task_state(self.env)
+
     def state_dict(self) -> dict[str, Any]:
+        workers = self._worker_states()
+        extra = {} if workers is None else {"collector_workers": workers}
         return {
             "model": self.algorithm.model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -359,7 +425,8 @@ class Trainer:
                 "wall_time": self.wall_time,
             },
             "rng": rng_state(),
-            "env_task_state": collect_task_state(self.env),
+            "env_task_state": self._env_task_state(workers),
+            **extra,
             "logger": self.logger.state_dict() if hasattr(self.logger, "state_dict") else None,
             "config": self.config,
             "overrides": self.overrides,
@@ -413,5 +480,21 @@ class Trainer:
         self.last_metrics = dict(state.get("metrics") or {})
         self.wall_time = float(counters.get("wall_time", 0.0))
         self._pending = {"rng": state["rng"], "env_task_state": state["env_task_state"]}
+        if self.settings.collector_backend == "multi":
+            workers = state.get("collector_workers") or []
+            if len(workers) != self.settings.collector_workers:
+                raise CheckpointError(
+                    f"checkpoint {path} holds the task and RNG state of {len(workers)} collector "
+                    f"workers (0: collector.backend=single), this run has collector.backend=multi "
+                    f"with collector.workers={self.settings.collector_workers}; resume with the "
+                    "collector settings the run was started with"
+                )
+            self._pending["collector_workers"] = workers
+        elif "collector_workers" in state:
+            raise CheckpointError(
+                f"checkpoint {path} was written by {len(state['collector_workers'])} collector "
+                "workers (collector.backend=multi), this run has collector.backend=single; "
+                "resume with the collector settings the run was started with"
+            )
         self._apply_stage()
         log.info("resumed %s at %d frames, stage %s", path, self.frames, self.schedule.current.name)

@@ -1,0 +1,288 @@
+"""The trainer's collectors: ``collector.backend=single`` (one TorchRL ``Collector`` in the main
+process, the default) or ``multi`` (TorchRL's ``MultiSyncCollector``: ``collector.workers``
+processes, each stepping its own share of the ``env.num_envs`` envs with a copy of the policy;
+the learner stays in the main process).
+
+``multi`` is synchronous: the workers step while the main process waits, then the main process
+learns while they wait, so every batch is collected by the weights just learned (on-policy, as
+with ``single``) and the run is reproducible for a fixed worker count. Batches have the
+single-process layout ``[env.num_envs, T]``: worker ``i``'s envs are rows ``i * n/workers`` to
+``(i + 1) * n/workers - 1``.
+
+What the trainer reaches in the workers goes through ``MultiCollector.map_fn`` to
+:class:`WorkerCollector` (the ``collector_class`` each worker runs), between batches, when the
+workers are idle:
+
+- task state (:mod:`optionrl.train.task_hooks`) and RNG states, for checkpoints and resume;
+- ``metrics()`` hook values, logged as their mean over all workers' hook owners (as for a
+  ``SerialEnv``'s sub-envs);
+- plain Python attributes of the policy's modules that changed since the last batch (a stage's
+  ``fixed_option`` or ``termination_enabled``); weights go through TorchRL's
+  ``SharedMemWeightSyncScheme(atomic=True)`` before every batch.
+
+Each worker's env seed (and the seed of its global torch / numpy / ``random`` generators, which
+its policy samples from) is :func:`worker_seeds` of the run seed. Workers ignore SIGINT and
+SIGTERM from the moment they start (a Ctrl-C or ``kill`` of the process group reaches only the
+main process's graceful stop, :mod:`optionrl.train.signals`), and exit when the main process
+shuts them down or dies (their pipe to it closes).
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+import signal
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from multiprocessing import resource_tracker
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs import EnvBase
+from torchrl.weight_update import SharedMemWeightSyncScheme
+
+from optionrl.train.checkpoint import rng_state, set_rng_state
+from optionrl.train.signals import STOP_SIGNALS
+from optionrl.train.task_hooks import collect_task_state, env_stack, hook, restore_task_state
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("single", "multi")
+#: Attribute values :func:`plain_attributes` mirrors into the workers' policies.
+PLAIN_TYPES = (bool, int, float, str, type(None))
+
+
+# ---------------------------------------------------------------------------- in the workers
+def worker_seeds(seed: int, workers: int) -> list[int]:
+    """Seed of each worker's env and global generators: numpy's ``SeedSequence(seed)`` spawns
+    one independent child per worker (so worker streams never overlap, as ``seed + i`` would
+    with the consecutive seeds of a ``SerialEnv``'s sub-envs)."""
+    return [
+        int(child.generate_state(1, np.uint32)[0])
+        for child in np.random.SeedSequence(seed).spawn(workers)
+    ]
+
+
+def seed_globals(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 - third-party code draws from the global generator
+    torch.manual_seed(seed)
+
+
+def ignore_stop_signals() -> None:
+    """In a worker: ignore SIGINT/SIGTERM (the main process stops the run) and unblock them
+    (they arrive blocked, see :func:`stop_signals_blocked`)."""
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+@contextmanager
+def stop_signals_blocked() -> Iterator[None]:
+    """Block SIGINT/SIGTERM in the calling thread while workers are started: the workers
+    inherit the blocked mask, so a signal to the process group cannot kill one before it has
+    installed :func:`ignore_stop_signals`; the main process receives its own copy when the
+    block ends (a blocked signal stays pending, it is not lost)."""
+    # multiprocessing's resource tracker unblocks SIGINT/SIGTERM after starting itself (CPython
+    # 3.11), which the collector's first queue would do inside the block: start it before
+    resource_tracker.ensure_running()
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+class WorkerEnv:
+    """Picklable env factory of one worker: seeds the worker's global generators with ``seed``,
+    then builds ``make_env(num_envs, seed)`` (the env is seeded by ``make_env``)."""
+
+    def __init__(self, make_env: Callable[[int, int], EnvBase], num_envs: int, seed: int) -> None:
+        self.make_env, self.num_envs, self.seed = make_env, num_envs, seed
+
+    def __call__(self) -> EnvBase:
+        seed_globals(self.seed)
+        return self.make_env(self.num_envs, self.seed)
+
+
+def plain_attributes(module: nn.Module) -> dict[str, dict[str, Any]]:
+    """``{module path: {attribute: value}}`` of every plain (bool/int/float/str/None) instance
+    attribute of ``module`` and its submodules: the policy state that weights do not carry."""
+    return {
+        path: {k: v for k, v in vars(sub).items() if type(v) in PLAIN_TYPES}
+        for path, sub in module.named_modules()
+    }
+
+
+def hook_metrics(env: EnvBase) -> dict[str, list[float]]:
+    """Each ``metrics()`` hook's values in the env stack, as lists (one entry per hook owner)."""
+    values: dict[str, list[float]] = {}
+    for _, obj in env_stack(env):
+        metrics = hook(obj, "metrics")
+        if metrics is not None:
+            for name, value in metrics().items():
+                values.setdefault(name, []).append(float(value))
+    return values
+
+
+class WorkerCollector(Collector):
+    """TorchRL's ``Collector``, run in each worker, plus the calls the trainer makes there."""
+
+    def worker_state(self) -> dict[str, Any]:
+        return {"task_state": collect_task_state(self.env), "rng": rng_state()}
+
+    def load_worker_state(self, state: Mapping[str, Any]) -> None:
+        restore_task_state(self.env, state["task_state"])
+        set_rng_state(state["rng"])
+
+    def hook_metrics(self) -> dict[str, list[float]]:
+        return hook_metrics(self.env)
+
+    def set_policy_attributes(self, changes: Mapping[str, Mapping[str, Any]]) -> None:
+        modules = dict(self.policy.named_modules())
+        missing = sorted(set(changes) - set(modules))
+        if missing:
+            raise RuntimeError(
+                f"the worker's policy has no modules {missing} of the main process's policy"
+            )
+        for path, attributes in changes.items():
+            for name, value in attributes.items():
+                setattr(modules[path], name, value)
+
+
+# ---------------------------------------------------------------------------- in the main process
+class MultiProcessCollector(MultiSyncCollector):
+    """``MultiSyncCollector`` of :class:`WorkerCollector` workers for the trainer: batches in the
+    single-process layout, weights and plain policy attributes pushed before every batch, and
+    the workers' task state, RNG states and metrics on request (between batches).
+
+    Build it with :func:`make_multi_collector`.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self._main_policy = kwargs["policy"]
+        self._attributes = plain_attributes(self._main_policy)  # as the workers receive it
+        self._final_state: list[dict[str, Any]] | None = None
+        super().__init__(*args, **kwargs)
+
+    def update_policy_weights_(self, *args: Any, **kwargs: Any) -> None:
+        super().update_policy_weights_(*args, **kwargs)
+        if self.closed:
+            return
+        current = plain_attributes(self._main_policy)
+        changes = {}
+        for path, attributes in current.items():
+            before = self._attributes.get(path, {})
+            changed = {k: v for k, v in attributes.items() if k not in before or before[k] != v}
+            if changed:
+                changes[path] = changed
+        if changes:
+            self.map_fn("set_policy_attributes", [(changes,)] * self.num_workers)
+        self._attributes = current
+
+    def worker_states(self) -> list[dict[str, Any]]:
+        """Each worker's task state and RNG states (after shutdown: those at shutdown)."""
+        if self._final_state is not None:
+            return self._final_state
+        if self.closed:
+            raise RuntimeError("the collector workers were shut down before their state was read")
+        return self.map_fn("worker_state")
+
+    def load_worker_states(self, states: list[dict[str, Any]]) -> None:
+        self.map_fn("load_worker_state", [(state,) for state in states])
+
+    def task_metrics(self, batch: TensorDictBase) -> dict[str, float]:
+        """What ``task_hooks.task_metrics`` logs for one env, over all workers: each hook's mean
+        over every worker's hook owners, and the batch mean of each ``task_*`` entry."""
+        values: dict[str, list[float]] = {}
+        for worker in self.map_fn("hook_metrics"):
+            for name, v in worker.items():
+                values.setdefault(name, []).extend(v)
+        for key in batch.keys(include_nested=True, leaves_only=True):
+            if isinstance(key, tuple) and key[0] == "next" and key[-1].startswith("task_"):
+                values.setdefault(key[-1], []).append(batch.get(key).float().mean().item())
+        return {name: sum(v) / len(v) for name, v in values.items()}
+
+    def shutdown(self, *args: Any, **kwargs: Any) -> None:
+        """Read the workers' state one last time (for the final checkpoint), then stop them."""
+        if self._final_state is None and not self.closed:
+            try:
+                self._final_state = self.map_fn("worker_state")
+            except Exception as err:  # a dead worker: shut the others down all the same
+                log.warning("could not read the collector workers' state: %s", err)
+        super().shutdown(*args, **kwargs)
+        for scheme in (self._weight_sync_schemes or {}).values():
+            scheme.shutdown()  # (see make_multi_collector)
+
+
+def split_envs(num_envs: int, workers: int, frames_per_batch: int) -> int:
+    """Envs per worker; ``ValueError`` naming the key when the split is not exact."""
+    if workers < 1:
+        raise ValueError(f"collector.workers must be >= 1, got {workers}")
+    if num_envs % workers:
+        raise ValueError(
+            f"collector.workers={workers} must divide the env's batch of {num_envs} envs "
+            "(env.num_envs): each worker steps an equal share"
+        )
+    if frames_per_batch % num_envs:
+        raise ValueError(
+            f"collector.frames_per_batch={frames_per_batch} must be a multiple of the "
+            f"{num_envs} envs with collector.backend=multi (each worker collects "
+            "frames_per_batch / workers frames of whole steps)"
+        )
+    return num_envs // workers
+
+
+def make_multi_collector(
+    env: EnvBase,
+    policy: nn.Module,
+    make_env: Callable[[int, int], EnvBase] | None,
+    *,
+    workers: int,
+    seed: int,
+    frames_per_batch: int,
+    total_frames: int,
+    reset_at_each_iter: bool,
+) -> MultiProcessCollector:
+    """``workers`` processes, each stepping ``make_env(env.num_envs / workers, its seed)``
+    (``env`` is the main process's env of the full batch, used for its shape only)."""
+    if make_env is None:
+        raise ValueError(
+            "collector.backend=multi needs a factory of worker envs (TrainSettings.worker_env; "
+            "build_experiment sets it)"
+        )
+    if len(env.batch_size) != 1:
+        raise ValueError(
+            f"collector.backend=multi needs a batched env with one batch dimension, got batch "
+            f"size {tuple(env.batch_size)}; use env.batching=native|serial|parallel"
+        )
+    per_worker = split_envs(env.batch_size[0], workers, frames_per_batch)
+    factories = [WorkerEnv(make_env, per_worker, s) for s in worker_seeds(seed, workers)]
+    scheme = SharedMemWeightSyncScheme(atomic=True)
+    try:
+        with stop_signals_blocked():
+            return MultiProcessCollector(
+                factories,
+                policy=policy,
+                frames_per_batch=frames_per_batch,
+                total_frames=total_frames,
+                reset_at_each_iter=reset_at_each_iter,
+                collector_class=WorkerCollector,
+                cat_results=0,  # [n/workers, T] per worker -> [n, T], the single-process layout
+                use_buffers=True,
+                update_at_each_batch=True,
+                weight_sync_schemes={"policy": scheme},
+                init_fn=ignore_stop_signals,
+                num_threads=torch.get_num_threads(),  # keep torch_threads for the learner
+                num_sub_threads=1,
+                auto_register_policy_transforms=False,  # the apps add the option transforms
+            )
+    except BaseException:
+        # now, not in the scheme's __del__: at interpreter exit that starts a queue thread and
+        # hangs (torchrl 0.15)
+        scheme.shutdown()
+        raise
