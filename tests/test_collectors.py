@@ -15,6 +15,7 @@ import time
 
 import pytest
 import torch
+from state_compare import assert_same
 
 from optionrl.apps.experiment import build_experiment
 from optionrl.apps.options import with_option_count
@@ -27,22 +28,6 @@ MULTI = ["collector.backend=multi", "collector.workers=2"]
 TINY = ["experiment=tiny", "eval.every=2"]
 #: Stage 1 fixes option 0 with beta = 0 for 192 frames: the workers must follow the switch.
 STAGES = ["stage=fixed_then_free", "stage.stages.0.max_frames=192"]
-
-
-def assert_same(a, b, path=""):
-    """Nested containers of tensors and plain values are equal (tensors exactly)."""
-    if isinstance(a, dict):
-        assert a.keys() == b.keys(), path
-        for key in a:
-            assert_same(a[key], b[key], f"{path}/{key}")
-    elif isinstance(a, list | tuple):
-        assert len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            assert_same(x, y, f"{path}[{i}]")
-    elif isinstance(a, torch.Tensor):
-        assert torch.equal(a, b), path
-    else:
-        assert a == b, path
 
 
 def train(run_dir, *overrides):

@@ -13,6 +13,7 @@ import time
 
 import pytest
 import torch
+from state_compare import assert_same
 
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
@@ -26,22 +27,6 @@ RUN = [
 KILLS = 4
 #: Logged values that measure the wall clock, not the run.
 CLOCK = ("wall_time_min",)
-
-
-def assert_same(a, b, path="") -> None:
-    """Nested dicts/lists of tensors and plain values are equal (tensors exactly)."""
-    if isinstance(a, dict):
-        assert a.keys() == b.keys(), path
-        for key in a:
-            assert_same(a[key], b[key], f"{path}/{key}")
-    elif isinstance(a, list | tuple):
-        assert len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            assert_same(x, y, f"{path}[{i}]")
-    elif isinstance(a, torch.Tensor):
-        assert torch.equal(a, b), path
-    else:
-        assert a == b, path
 
 
 def iteration(path) -> int:

@@ -47,7 +47,11 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from optionrl.train.checkpoint import rng_state, set_rng_state
 from optionrl.train.signals import STOP_SIGNALS
-from optionrl.train.task_hooks import collect_task_state, env_stack, hook, restore_task_state
+from optionrl.train.task_hooks import (
+    collect_task_state,
+    hook_metrics,
+    restore_task_state,
+)
 
 log = logging.getLogger(__name__)
 
@@ -116,17 +120,6 @@ def plain_attributes(module: nn.Module) -> dict[str, dict[str, Any]]:
         path: {k: v for k, v in vars(sub).items() if type(v) in PLAIN_TYPES}
         for path, sub in module.named_modules()
     }
-
-
-def hook_metrics(env: EnvBase) -> dict[str, list[float]]:
-    """Each ``metrics()`` hook's values in the env stack, as lists (one entry per hook owner)."""
-    values: dict[str, list[float]] = {}
-    for _, obj in env_stack(env):
-        metrics = hook(obj, "metrics")
-        if metrics is not None:
-            for name, value in metrics().items():
-                values.setdefault(name, []).append(float(value))
-    return values
 
 
 class WorkerCollector(Collector):

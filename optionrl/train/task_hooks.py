@@ -72,14 +72,20 @@ def restore_task_state(env: EnvBase, state: dict[str, Any]) -> None:
         owners[path](sub_state)
 
 
-def task_metrics(env: EnvBase, batch: TensorDictBase | None = None) -> dict[str, float]:
-    """Scalars from ``metrics()`` hooks (mean over sub-envs) and ``task_*`` batch entries."""
+def hook_metrics(env: EnvBase) -> dict[str, list[float]]:
+    """Each ``metrics()`` hook's values in the env stack, as lists (one entry per hook owner)."""
     values: dict[str, list[float]] = {}
     for _, obj in env_stack(env):
         metrics = hook(obj, "metrics")
         if metrics is not None:
             for name, value in metrics().items():
                 values.setdefault(name, []).append(float(value))
+    return values
+
+
+def task_metrics(env: EnvBase, batch: TensorDictBase | None = None) -> dict[str, float]:
+    """Scalars from ``metrics()`` hooks (mean over sub-envs) and ``task_*`` batch entries."""
+    values = hook_metrics(env)
     if batch is not None:
         for key in batch.keys(include_nested=True, leaves_only=True):
             if isinstance(key, tuple) and key[0] == "next" and key[-1].startswith("task_"):
