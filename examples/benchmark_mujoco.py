@@ -6,7 +6,7 @@ Walker2d-v5 for ``--seeds`` (default 0 1 2) and ``--frames`` (default 1M) frames
 ``optionrl-train`` process (at most ``--jobs`` at once) with ``resume=auto`` in the fixed run
 directory ``--root/<task>/<algo>/seed=<s>``, so re-issuing the same command continues the
 unfinished runs (a run whose logs reached ``--frames`` is skipped) and ``--max-minutes`` bounds
-each job of one invocation. It ends with ``report``.
+the whole invocation (``examples/_runs.py``). It ends with ``report``.
 
 ``report`` reads every ``--root/<task>/<algo>/seed=<s>`` run and writes into ``--out`` (default
 ``--root``):
@@ -36,13 +36,7 @@ without process start-up and env construction); frames/s is frames over that tim
 from __future__ import annotations
 
 import argparse
-import shlex
-import signal
-import subprocess
-import sys
 import tempfile
-import threading
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,8 +44,14 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import save_figure, write_metrics
-
-from optionrl.train.loggers import read_csv_scalar
+from _runs import (
+    TrainJob,
+    bootstrap_ci,
+    logged_progress,
+    run_dir_override,
+    run_queue,
+    scalar_rows,
+)
 
 TASKS = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5")
 ALGOS = ("ppo", "ppoc", "dac", "moc")
@@ -61,33 +61,12 @@ COLORS = {algo: f"C{i}" for i, algo in enumerate(WITH_IOC)}  # one colour per al
 FRAMES = 1_000_000
 FINAL_FRACTION = 0.1  # the final return averages the last 10% of a seed's frames
 WINDOWS = 50  # frame windows of the learning curves
-RESAMPLES = 10_000
-BOOTSTRAP_SEED = 0
 # --quick: a smoke test of the whole path (a few minutes of CPU in total)
 QUICK_TASKS = ("Hopper-v5",)
 QUICK_ALGOS = ("ppo", "ppoc")
 QUICK_SEEDS = (0,)
 QUICK_FRAMES = 4096
 QUICK_OVERRIDES = ("collector.frames_per_batch=2048", "eval.episodes=1", "eval.max_steps=100")
-
-
-def bootstrap_ci(
-    values: np.ndarray | list[float],
-    confidence: float = 0.95,
-    resamples: int = RESAMPLES,
-    seed: int = BOOTSTRAP_SEED,
-) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean of ``values``: the ``(1 - confidence) / 2``
-    and ``(1 + confidence) / 2`` quantiles of the means of ``resamples`` resamples drawn with
-    replacement (RNG seeded with ``seed``, so the interval is reproducible)."""
-    values = np.asarray(values, dtype=np.float64)
-    if values.ndim != 1 or values.size == 0:
-        raise ValueError(f"need a non-empty 1-d array of values, got shape {values.shape}")
-    rng = np.random.default_rng(seed)
-    means = values[rng.integers(0, values.size, size=(resamples, values.size))].mean(axis=1)
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(means, [tail, 100 - tail])
-    return float(low), float(high)
 
 
 @dataclass(frozen=True)
@@ -126,27 +105,10 @@ class Run:
         }
 
 
-def rows(run_dir: Path, name: str) -> np.ndarray:
-    """The ``(n, 2)`` rows of a csv scalar (empty if it was never logged); refuses logs whose
-    frame counts do not increase (rows of an earlier attempt appended to)."""
-    try:
-        data = read_csv_scalar(run_dir, name).reshape(-1, 2)
-    except FileNotFoundError:
-        return np.empty((0, 2))
-    if np.any(np.diff(data[:, 0]) <= 0):
-        raise SystemExit(
-            f"{run_dir}: the {name} log's frame counts do not increase; it holds the rows of "
-            "more than one attempt (a run started fresh over old logs). Move the run away and "
-            "re-run it."
-        )
-    return data
-
-
 def load_run(run_dir: Path) -> Run:
     """The run in ``run_dir`` (``.../seed=<s>``); a run with no logs yet has 0 frames."""
-    wall = rows(run_dir, "wall_time_min")
-    frames, minutes = (int(wall[-1, 0]), float(wall[-1, 1])) if len(wall) else (0, 0.0)
-    return Run(seed_of(run_dir), frames, minutes, rows(run_dir, "episode_return"))
+    frames, minutes = logged_progress(run_dir)
+    return Run(seed_of(run_dir), frames, minutes, scalar_rows(run_dir, "episode_return"))
 
 
 def seed_of(run_dir: Path) -> int:
@@ -298,86 +260,20 @@ class Job:
         """``root/<task>/<algo>/seed=<s>``: fixed, so a re-issued command finds the run."""
         return root / self.task / self.algo / f"seed={self.seed}"
 
-    def overrides(self, root: Path, frames: int, max_minutes: float | None) -> list[str]:
-        """The ``optionrl-train`` command line of this job."""
-        budget = [] if max_minutes is None else [f"max_minutes={max_minutes}"]
-        return [
+    def train_job(self, root: Path, frames: int, extra: tuple[str, ...]) -> TrainJob:
+        """The resumable ``optionrl-train`` run of this job."""
+        run_dir = self.run_dir(root)
+        overrides = (
             f"experiment=mujoco_{self.algo}",
             f"env.factory.env_name={self.task}",
             f"seed={self.seed}",
             f"total_frames={frames}",
-            f"run_dir='{self.run_dir(root)}'",  # quoted: Hydra reads '=' in seed=<s> otherwise
+            run_dir_override(run_dir),
             "resume=auto",
             "progress_bar=false",
-            *budget,
-        ]
-
-
-def launch(job: Job, root: Path, overrides: list[str]) -> int:
-    """Run one job's ``optionrl-train`` to its end; its output is appended to
-    ``<run_dir>/benchmark_job.log``. Returns the exit code."""
-    run_dir = job.run_dir(root)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with (run_dir / "benchmark_job.log").open("a") as log:
-        log.write(f"$ optionrl-train {shlex.join(overrides)}\n")
-        log.flush()
-        command = [sys.executable, "-m", "optionrl.apps.train", *overrides]
-        return subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, check=False).returncode
-
-
-def run_all(
-    jobs: list[Job],
-    root: Path,
-    frames: int,
-    max_minutes: float | None,
-    extra: tuple[str, ...],
-    workers: int,
-) -> list[Job]:
-    """Launch the jobs that have not reached ``frames``, ``workers`` at a time; return the
-    failed ones. On SIGINT / SIGTERM (Ctrl-C reaches the running jobs too) no further job
-    starts, and the running ones are waited for: they stop after their current iteration with a
-    checkpoint, and re-issuing the command continues them."""
-    todo = [j for j in jobs if load_run(j.run_dir(root)).frames < frames]
-    for job in jobs:
-        if job not in todo:
-            print(f"skip {job.run_dir(root)}: reached {frames} frames")
-    stopping = threading.Event()
-
-    def stop(signum: int, frame: Any) -> None:
-        stopping.set()
-
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-    def one(job: Job) -> tuple[Job, int | None]:
-        if stopping.is_set():
-            return job, None  # not started
-        return job, launch(job, root, [*job.overrides(root, frames, max_minutes), *extra])
-
-    failed = []
-    try:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(one, job) for job in todo]
-            for n, future in enumerate(as_completed(futures), start=1):
-                job, code = future.result()
-                if code is None:
-                    continue
-                r = load_run(job.run_dir(root))
-                print(
-                    f"[{n}/{len(todo)}] {job.run_dir(root)}: exit {code}, {r.frames} frames, "
-                    f"{r.wall_minutes:.1f} min, {r.frames_per_s():.0f} frames/s",
-                    flush=True,
-                )
-                if code != 0:
-                    failed.append(job)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    if stopping.is_set():
-        raise SystemExit(
-            "interrupted: the running jobs stopped after their current iteration with a "
-            "checkpoint; re-issue the same command to continue"
+            *extra,
         )
-    return failed
+        return TrainJob(run_dir, overrides)
 
 
 def main(argv: list[str] | None = None) -> dict[str, dict[str, dict[str, Any]]]:
@@ -393,7 +289,9 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, dict[str, Any]]]:
     parser.add_argument("--frames", type=int, default=FRAMES, help="frame budget per run")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--jobs", type=int, default=2, help="jobs at once (2 cores: 2)")
-    parser.add_argument("--max-minutes", type=float, help="wall-clock bound of each job")
+    parser.add_argument(
+        "--max-minutes", type=float, help="wall-clock bound of this invocation (all its jobs)"
+    )
     parser.add_argument("--with-ioc", action="store_true", help="also run IOC")
     parser.add_argument(
         "--quick",
@@ -423,16 +321,17 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, dict[str, Any]]]:
         )
         root = args.root or Path("outputs") / "benchmark_mujoco"
     out = args.out or root
-    failed: list[Job] = []
+    failed: list[TrainJob] = []
     if args.mode == "run":
         # seed-major order: every (task, algo) gets its first seed before any gets a second
         jobs = [Job(t, a, s) for s in seeds for t in tasks for a in algos]
         print(f"{len(jobs)} jobs under {root}, {args.jobs} at a time")
-        failed = run_all(jobs, root, frames, args.max_minutes, extra, args.jobs)
+        queue = [job.train_job(root, frames, extra) for job in jobs]
+        failed = run_queue(queue, frames, args.jobs, args.max_minutes, "benchmark_job.log")
     metrics = report(root, out, frames)
     print(f"wrote {out / 'learning_curves.png'}, {out / 'metrics.json'}, {out / 'table.md'}")
     if failed:
-        names = ", ".join(str(j.run_dir(root)) for j in failed)
+        names = ", ".join(str(j.run_dir) for j in failed)
         raise SystemExit(f"{len(failed)} jobs failed (see benchmark_job.log in each): {names}")
     return metrics
 

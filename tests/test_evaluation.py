@@ -87,6 +87,7 @@ def test_task_outcomes_and_metrics_by_hand():
         reward=nan,
         kf=nan,
         option=nan,
+        kf_applied=nan,
         psi1=nan,
         events=events,
         done=done,

@@ -131,16 +131,19 @@ def test_no_job_starts_after_a_stop_signal(tmp_path, monkeypatch):
     bench = load_example()
     started = []
 
-    def fake_launch(job, root, overrides):
+    def fake_launch(job, overrides, log_name):
         started.append(job)
         os.kill(os.getpid(), signal.SIGINT)  # as the terminal's Ctrl-C during the job
         time.sleep(0.2)
         return 130  # the job's own graceful stop
 
-    monkeypatch.setattr(bench, "launch", fake_launch)
-    jobs = [bench.Job("Hopper-v5", algo, 0) for algo in ("ppo", "ppoc", "dac")]
+    monkeypatch.setattr(sys.modules["_runs"], "launch", fake_launch)
+    jobs = [
+        bench.Job("Hopper-v5", algo, 0).train_job(tmp_path, 100, ())
+        for algo in ("ppo", "ppoc", "dac")
+    ]
     with pytest.raises(SystemExit, match="re-issue the same command"):
-        bench.run_all(jobs, tmp_path, frames=100, max_minutes=None, extra=(), workers=1)
+        bench.run_queue(jobs, frames=100, workers=1)
     assert started == jobs[:1]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
 

@@ -29,6 +29,7 @@ def test_two_phase_splits_kf_at_the_median_distance(trajectory_script):
         reward=zeros,
         kf=kf,
         option=zeros,
+        kf_applied=kf,
         psi1=zeros,
         events={name: zeros > 0 for name in TASK_OUTCOMES},
         done=zeros > 0,

@@ -117,6 +117,8 @@ class CpgDrive:
         self.psi = np.zeros((batch_size, config.n_links))
         # tonic inputs (B, 2n) of the last control step; neutral u^e = u^f = 0.5 after a reset
         self.tonic = np.full((batch_size, 2 * config.n_links), 0.5)
+        # K_f (B,) the last control step ran at (NaN before the first)
+        self.kf = np.full(batch_size, np.nan)
 
     def reset(self, index: np.ndarray | None = None, rng: np.random.Generator | None = None):
         """Reset the CPG state of rows ``index`` (all if None); their psi becomes the new output."""
@@ -143,4 +145,5 @@ class CpgDrive:
         """Integrate eq. (1) for one control step with raw tonic inputs (B, 2n); return psi."""
         self.psi = self.network.advance(tonic, kf, self.config.control_timestep)
         self.tonic[:] = tonic
+        self.kf[:] = kf
         return self.psi

@@ -4,7 +4,8 @@
 [--seconds 12] [--preset default|paper_kf]`` prints one row per amplitude (m/s along the mean
 heading, negative = tail first) and the Spearman correlation of speed with K_f. All snakes of
 the table run as one batch. ``--preset`` picks a named :class:`SnakeConfig`
-(:data:`~optionrl_envs.snake.config.PRESETS`; ``paper_kf`` = the recalibration on which K_f is the speed lever).
+(:data:`~optionrl_envs.snake.config.PRESETS`; ``paper_kf`` = the recalibration on which K_f is
+the speed lever).
 """
 
 from __future__ import annotations

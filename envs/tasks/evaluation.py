@@ -62,7 +62,9 @@ class Trace:
     ``(k + 1) dt`` and its entries are the state at its end, the goal in force during it.
 
     ``head`` head position, ``goal`` goal (m); ``rho`` the task's rho_g; ``speed`` COM speed
-    (m/s); ``reward``; ``kf`` and ``option`` the policy's K_f and option; ``psi1`` the CPG output
+    (m/s); ``reward``; ``kf`` and ``option`` the policy's K_f and option; ``kf_applied`` the K_f
+    the CPG ran at during the step, whoever set it (an option, a fixed K_f, a flat policy's
+    K_f action, ...); ``psi1`` the CPG output
     psi_1 read from the simulator after the step (after the auto-reset at an episode end);
     ``events`` outcome name -> task ended so; ``done`` the physical episode ended.
     """
@@ -75,6 +77,7 @@ class Trace:
     reward: np.ndarray
     kf: np.ndarray
     option: np.ndarray
+    kf_applied: np.ndarray
     psi1: np.ndarray
     events: dict[str, np.ndarray]
     done: np.ndarray
@@ -128,6 +131,7 @@ def rollout_trace(
             log("speed", np.linalg.norm(_numpy(nxt, "com_velocity", (b, 2)), axis=1))
             log("reward", _numpy(nxt, "reward", (b,)))
             log("done", _numpy(nxt, "done", (b,)) > 0.5)
+            log("kf_applied", sim.drive.kf.copy())
             log("psi1", np.array(sim.drive.psi[:, 0], dtype=np.float64))
             for name, key in zip(TASK_OUTCOMES, EVENT_KEYS, strict=True):
                 log(name, _numpy(nxt, key, (b,)) > 0.5)
@@ -203,14 +207,19 @@ class FixedGoals:
             levels = range(len(task.tracking.tracker.curriculum))
         out: dict[str, float] = {}
         for level in levels:
-            env.set_seed(self.seed + int(level))
-            with task.tracking.hold_level(int(level)):
-                trace = rollout_trace(env, policy, self.steps)
+            trace = self.level_trace(env, policy, int(level))
             out |= {f"level{level}/{k}": v for k, v in tracking_metrics(trace).items()}
         for name in ("success_rate", "mean_time_to_goal_s", "speed_mps"):
             values = [v for k, v in out.items() if k.endswith(f"/{name}") and math.isfinite(v)]
             out[f"all/{name}"] = float(np.mean(values)) if values else math.nan
         return out
+
+    def level_trace(self, env: EnvBase, policy: Policy, level: int) -> Trace:
+        """The rollout of ``level``: ``steps`` steps from a reset seeded ``seed + level``, the
+        curriculum held at ``level``."""
+        env.set_seed(self.seed + level)
+        with goal_env(env).task.tracking.hold_level(level):
+            return rollout_trace(env, policy, self.steps)
 
     def __call__(self, env: EnvBase, policy: Policy, out_dir: Path) -> dict[str, float]:
         metrics = self.evaluate(env, policy)

@@ -1,0 +1,535 @@
+"""The options study (paper Sec. VI): do the K_f options help, and is the policy two-phase?
+
+The protocol is ``docs/options_study.md``, fixed before the runs. ``run`` trains every method
+for every seed on the recalibrated snake (``env.factory.snake.fill_rate=3.5``, the ``paper_kf``
+calibration) to one frame budget, each run one resumable ``optionrl-train`` job in
+``--root/<method>/seed=<s>`` (at most ``--jobs`` at once, ``--max-minutes`` bounding the whole
+invocation; re-issuing the command continues the unfinished runs, ``examples/_runs.py``). Jobs go
+seed-major, so every method has its first seeds before any has its last. ``--xi-sweep`` adds
+PPOC with the deliberation margins of :data:`XI_SWEEP` (3 seeds).
+
+``report`` reads the runs and writes ``metrics.json`` and ``options_study.png`` into ``--out``.
+Per run, from its logs: the frames and goal tasks to the top level (the first batch whose
+``task_passed_final`` is 1; a run that never passes counts as the budget and is *censored*),
+the frame of its stage switch (the first batch in stage 1; null if it never switched). Per run
+that reached the budget, from ``checkpoints/last.pt``, deterministic, domain randomisation off,
+4 snakes, :data:`EVAL_STEPS` control steps per level as ``optionrl-eval scenario=fixed_goals``:
+
+- ``success_top`` / ``time_to_goal_top_s`` / ``speed_mps``: the top curriculum level;
+- ``success_tight``: the top level's goals with the reach radius :data:`TIGHT_RADIUS` m, beyond
+  the curriculum, where precision near the goal matters;
+- ``two_phase_spearman``: Spearman's rank correlation between the distance to the goal rho_g and
+  the K_f the CPG ran at, over every step of every snake of the top-level evaluation (the paper
+  predicts > 0: large K_f far away); undefined (null) when K_f never varies;
+- ``kf_usage``: the share of those steps at each K_f;
+- ``body_wave_hz`` against ``cpg_hz``: the body wave's frequency (peak of the summed curvature
+  spectra) and the CPG's own frequency at the mean K_f, one snake, :data:`RHYTHM_STEPS` steps at
+  the top level (``examples/rhythm_analysis.py``).
+
+Per method: the mean over seeds with a 95% percentile bootstrap interval (``examples/_runs.py``)
+and every seed's value; censored seeds are listed. The evaluation of each run is cached in
+``<run>/study_eval.json`` (redone when the checkpoint's frame count changes).
+
+    python examples/options_study.py run --root outputs/options_study --max-minutes 170
+    python examples/options_study.py report --root outputs/options_study --out docs/figures/options
+    python examples/options_study.py run --quick   # one method, 1 seed, 4096 frames, then report
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from _common import save_figure, source_revision, write_metrics
+from _runs import (
+    TrainJob,
+    first_frame_at_least,
+    logged_progress,
+    mean_interval,
+    run_dir_override,
+    run_queue,
+    scalar_rows,
+)
+from omegaconf import OmegaConf
+from rhythm_analysis import record, run_metrics
+from scipy.stats import spearmanr
+from trajectory import load_run, single_snake
+
+from optionrl.apps.experiment import CHECKPOINT_POLICY_SECTIONS
+from optionrl.train.checkpoint import load_checkpoint
+from optionrl_envs.snake.action_filter import cpg_period
+from optionrl_envs.tasks.evaluation import FixedGoals, Trace, goal_env, tracking_metrics
+
+FRAMES = 614_400  # 150 iterations of 4,096 frames (the protocol's budget)
+SEEDS = (0, 1, 2, 3, 4)
+XI_SEEDS = (0, 1, 2)
+CALIBRATION = ("++env.factory.snake.fill_rate=3.5",)  # every method runs on paper_kf
+UNFREEZE_ON_PASSING = "+stage.stages.0.until={task_passed_final:1}"
+RHYTHM_TO_CPG = "env.factory.tonic_filter={mode:lowpass,cutoff_hz:0.1}"
+
+
+@dataclass(frozen=True)
+class Method:
+    """One arm of the study: its label and the overrides that make it."""
+
+    label: str
+    overrides: tuple[str, ...]
+    options: bool  # whether it has a stage switch and a policy over options
+
+
+METHODS: dict[str, Method] = {
+    "ppoc": Method("PPOC-CPG", ("experiment=snake_ppoc",), True),
+    "ppoc_until": Method(
+        "PPOC-CPG, options on passing", ("experiment=snake_ppoc", UNFREEZE_ON_PASSING), True
+    ),
+    "ppo": Method("PPO, K_f = 1", ("experiment=snake_ppo",), False),
+    "ppo_kf": Method("PPO, K_f as action", ("experiment=snake_ppo_kf",), False),
+    "ppoc_rhythm": Method(
+        "PPOC-CPG, rhythm to the CPG",
+        ("experiment=snake_ppoc", UNFREEZE_ON_PASSING, RHYTHM_TO_CPG),
+        True,
+    ),
+    "ppo_rhythm": Method("PPO, rhythm to the CPG", ("experiment=snake_ppo", RHYTHM_TO_CPG), False),
+}
+#: The deliberation margins xi of the sweep; 0.5, the preset's, is ``ppoc_until`` itself.
+XI_SWEEP = (0.01, 0.1)
+for _xi in XI_SWEEP:
+    METHODS[f"ppoc_until_xi{_xi}"] = Method(
+        f"PPOC-CPG, options on passing, xi = {_xi}",
+        (*METHODS["ppoc_until"].overrides, f"algo.loss.termination_margin={_xi}"),
+        True,
+    )
+MAIN = ("ppoc", "ppoc_until", "ppo", "ppo_kf", "ppoc_rhythm", "ppo_rhythm")
+
+TIGHT_RADIUS = 0.10  # m, beyond the curriculum's last 0.175 m
+EVAL_STEPS = 1200  # control steps per level (60 s at 20 Hz), as scenario=fixed_goals
+EVAL_SNAKES = 4
+EVAL_SEED = 0  # level i's goals are drawn with seed EVAL_SEED + i, as scenario=fixed_goals
+RHYTHM_STEPS = 1000
+NPERSEG = 400  # Welch segment of the rhythm analysis (20 s)
+DISTANCE_BINS = np.linspace(0.0, 1.4, 15)  # m, of the K_f-against-distance panel
+# --quick: the whole path in a few minutes of CPU
+QUICK_FRAMES = 4096
+QUICK_OVERRIDES = ("collector.frames_per_batch=2048", "eval.every=0")
+QUICK_EVAL_STEPS = 60
+
+
+def train_job(root: Path, name: str, seed: int, frames: int, extra: Sequence[str]) -> TrainJob:
+    """The resumable run of ``name`` for ``seed`` in ``root/<name>/seed=<s>``."""
+    run_dir = root / name / f"seed={seed}"
+    overrides = (
+        *METHODS[name].overrides,
+        *CALIBRATION,
+        f"seed={seed}",
+        f"total_frames={frames}",
+        run_dir_override(run_dir),
+        "resume=auto",
+        "progress_bar=false",
+        *extra,
+    )
+    return TrainJob(run_dir, overrides)
+
+
+# ----------------------------------------------------------------------------- per run, from logs
+def training_record(run_dir: Path, budget: int) -> dict[str, Any]:
+    """Frames, minutes, frames and tasks to the top level (censored at the budget), the stage
+    switch frame and the task level per batch of one run."""
+    frames, minutes = logged_progress(run_dir)
+    passed = first_frame_at_least(scalar_rows(run_dir, "task_passed_final"), 1.0)
+    tasks = scalar_rows(run_dir, "task_count")
+    level = scalar_rows(run_dir, "task_level")
+    if passed is None:
+        tasks_to_top = float(tasks[-1, 1]) if len(tasks) else float("nan")
+    else:
+        tasks_to_top = float(tasks[tasks[:, 0] == passed, 1][0])
+    return {
+        "frames": frames,
+        "wall_minutes": minutes,
+        "complete": frames >= budget,
+        "censored": passed is None,
+        "frames_to_top": float(budget if passed is None else passed),
+        "tasks_to_top": tasks_to_top,
+        "stage_switch_frame": first_frame_at_least(scalar_rows(run_dir, "stage"), 1.0),
+        "task_level": level.tolist(),
+    }
+
+
+# ------------------------------------------------------------------------ per run, evaluated
+def with_tight_level(levels: list[dict[str, Any]], radius: float) -> list[dict[str, Any]]:
+    """The curriculum table with one more level: the last level's goals, reach radius
+    ``radius``."""
+    return [*levels, {**levels[-1], "goal_radius": radius}]
+
+
+def two_phase_spearman(trace: Trace) -> float:
+    """Spearman's rho between the distance to the goal and the applied K_f over every step and
+    snake of ``trace``; NaN when either never varies."""
+    rho, kf = trace.rho.ravel(), trace.kf_applied.ravel()
+    if np.ptp(kf) == 0 or np.ptp(rho) == 0:
+        return float("nan")
+    return float(spearmanr(rho, kf).statistic)
+
+
+def kf_profile(trace: Trace) -> list[float]:
+    """Mean applied K_f per :data:`DISTANCE_BINS` bin of the distance to the goal (NaN where
+    empty)."""
+    rho, kf = trace.rho.ravel(), trace.kf_applied.ravel()
+    index = np.digitize(rho, DISTANCE_BINS) - 1
+    out = []
+    for i in range(len(DISTANCE_BINS) - 1):
+        inside = kf[index == i]
+        out.append(float(inside.mean()) if inside.size else float("nan"))
+    return out
+
+
+def evaluate_run(checkpoint: Path, steps: int, rhythm_steps: int) -> dict[str, Any]:
+    """The evaluated numbers of one run's checkpoint (module docstring)."""
+    torch.set_num_threads(1)
+    state = load_checkpoint(checkpoint, CHECKPOINT_POLICY_SECTIONS)
+    levels = OmegaConf.to_container(OmegaConf.create(state["config"]).env.factory.curriculum)[
+        "levels"
+    ]
+    top = len(levels) - 1
+    overrides = {
+        "num_envs": EVAL_SNAKES,
+        "factory": {
+            "max_steps": 100_000,
+            "domain_randomization": {"enabled": False, "ranges": {}},
+            "curriculum": {
+                "levels": with_tight_level(levels, TIGHT_RADIUS),
+                "check_ordering": False,
+            },
+        },
+    }
+    env, policy, _ = load_run(checkpoint, overrides, seed=EVAL_SEED)
+    try:
+        fixed_goals = FixedGoals(steps=steps, seed=EVAL_SEED)
+        at_top = fixed_goals.level_trace(env, policy, top)
+        tight = tracking_metrics(fixed_goals.level_trace(env, policy, top + 1))
+    finally:
+        env.close()
+    top_metrics = tracking_metrics(at_top)
+    kf = at_top.kf_applied.ravel()
+    values, counts = np.unique(np.round(kf, 4), return_counts=True)
+    env, policy, _ = load_run(checkpoint, single_snake(rhythm_steps), seed=EVAL_SEED)
+    try:
+        base = goal_env(env)
+        period = cpg_period(base.sim.drive.params, base.sim.config.cpg_dt)
+        env.set_seed(EVAL_SEED)
+        with base.task.tracking.hold_level(top):
+            trace, signals = record(env, policy, rhythm_steps)
+        rhythm = run_metrics(
+            trace, signals, period, base.sim.config.link_length, min(NPERSEG, rhythm_steps)
+        )
+    finally:
+        env.close()
+    return {
+        "checkpoint_frames": int(state["counters"]["frames"]),
+        "success_top": top_metrics["success_rate"],
+        "time_to_goal_top_s": top_metrics["mean_time_to_goal_s"],
+        "speed_mps": top_metrics["speed_mps"],
+        "tasks_top": top_metrics["tasks"],
+        "success_tight": tight["success_rate"],
+        "tasks_tight": tight["tasks"],
+        "two_phase_spearman": two_phase_spearman(at_top),
+        "kf_usage": {f"{v:g}": float(c / kf.size) for v, c in zip(values, counts, strict=True)},
+        "kf_by_distance": kf_profile(at_top),
+        "body_wave_hz": rhythm["body_wave_hz"],
+        "cpg_hz": rhythm["cpg_frequency_at_kf_hz"],
+        "rhythm_kf_mean": rhythm["kf_mean"],
+    }
+
+
+def cached_evaluation(run_dir: Path, steps: int, rhythm_steps: int) -> dict[str, Any]:
+    """:func:`evaluate_run` of ``run_dir``'s last checkpoint, cached in ``study_eval.json``."""
+    checkpoint = run_dir / "checkpoints" / "last.pt"
+    frames = int(load_checkpoint(checkpoint, ())["counters"]["frames"])
+    cache = run_dir / "study_eval.json"
+    if cache.exists():
+        cached = json.loads(cache.read_text())
+        if cached.get("checkpoint_frames") == frames and cached.get("eval_steps") == steps:
+            return cached
+    result = evaluate_run(checkpoint, steps, rhythm_steps) | {"eval_steps": steps}
+    write_metrics(cache, result)
+    return json.loads(cache.read_text())
+
+
+# ------------------------------------------------------------------------------------- report
+def seed_of(run_dir: Path) -> int:
+    """The seed of a ``.../seed=<s>`` run directory."""
+    return int(run_dir.name.removeprefix("seed="))
+
+
+def summarize_method(
+    runs: dict[int, dict[str, Any]], method: Method, budget: int
+) -> dict[str, Any]:
+    """The ``metrics.json`` entry of one method over its runs that reached the budget."""
+    done = {s: r for s, r in runs.items() if r["complete"]}
+    seeds = sorted(done)
+
+    def stat(key: str) -> dict[str, Any]:
+        per_seed = [done[s][key] for s in seeds]
+        finite = [v for v in per_seed if v is not None and np.isfinite(v)]
+        return mean_interval(finite) | {"per_seed": per_seed}
+
+    out: dict[str, Any] = {
+        "label": method.label,
+        "overrides": [*method.overrides, *CALIBRATION],
+        "seeds": len(seeds),
+        "seed_ids": seeds,
+        "frames": budget,
+        "frames_to_top": stat("frames_to_top"),
+        "tasks_to_top": stat("tasks_to_top"),
+        "censored_seeds": [s for s in seeds if done[s]["censored"]],
+        "success_top": stat("success_top"),
+        "success_tight": stat("success_tight"),
+        "time_to_goal_top_s": stat("time_to_goal_top_s"),
+        "speed_mps": stat("speed_mps"),
+        "two_phase_spearman": stat("two_phase_spearman"),
+        "kf_usage": [done[s]["kf_usage"] for s in seeds],
+        "body_wave_hz": stat("body_wave_hz"),
+        "cpg_hz": stat("cpg_hz"),
+        "wall_minutes": [done[s]["wall_minutes"] for s in seeds],
+        "incomplete": [
+            {"seed": s, "frames": r["frames"], "frames_to_top": r["frames_to_top"]}
+            for s, r in sorted(runs.items())
+            if not r["complete"]
+        ],
+    }
+    if method.options:
+        out["stage_switch_frames"] = [done[s]["stage_switch_frame"] for s in seeds]
+    return out
+
+
+def collect(root: Path, budget: int, steps: int, rhythm_steps: int) -> dict[str, dict[int, Any]]:
+    """Every ``root/<method>/seed=<s>`` run: its training record, and for a run that reached the
+    budget its evaluation."""
+    found: dict[str, dict[int, Any]] = {}
+    for name in METHODS:
+        for run_dir in sorted((root / name).glob("seed=*"), key=seed_of):
+            run = training_record(run_dir, budget)
+            if run["complete"]:
+                print(f"evaluating {run_dir}", flush=True)
+                run |= cached_evaluation(run_dir, steps, rhythm_steps)
+            found.setdefault(name, {})[seed_of(run_dir)] = run
+    return found
+
+
+def plot(found: dict[str, dict[int, Any]], metrics: dict[str, Any], budget: int, path: Path):
+    """(a) frames to the top level per seed, (b) success at the top level and the tight radius,
+    (c) K_f against the distance to the goal, (d) the curriculum level during training."""
+    names = list(metrics)
+    colors = {name: f"C{i}" for i, name in enumerate(METHODS)}
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
+    ax = axes[0, 0]
+    for i, name in enumerate(names):
+        for run in found[name].values():
+            if run["complete"]:
+                face = "none" if run["censored"] else colors[name]
+                ax.plot(run["frames_to_top"], i, "o", mfc=face, mec=colors[name], ms=7)
+        m = metrics[name]["frames_to_top"]
+        if m["mean"] is not None and np.isfinite(m["mean"]):
+            ax.errorbar(
+                m["mean"],
+                i - 0.25,
+                xerr=[[m["mean"] - m["ci_low"]], [m["ci_high"] - m["mean"]]],
+                fmt="s",
+                color="k",
+                capsize=3,
+                ms=4,
+            )
+    ax.axvline(budget, color="grey", ls=":", lw=1)
+    ax.set_yticks(range(len(names)), [metrics[n]["label"] for n in names], fontsize=8)
+    ax.set(
+        xlabel="frames to the top level (hollow: never passed, at the budget)",
+        title="(a) data efficiency: seeds, mean and 95% CI",
+    )
+    ax = axes[0, 1]
+    for j, (key, label) in enumerate(
+        (("success_top", "top level (0.175 m)"), ("success_tight", f"tight ({TIGHT_RADIUS} m)"))
+    ):
+        for i, name in enumerate(names):
+            m = metrics[name][key]
+            x = i + (j - 0.5) * 0.35
+            ys = [v for v in m["per_seed"] if v is not None]
+            ax.plot(
+                [x] * len(ys),
+                ys,
+                "o",
+                color=f"C{j}",
+                alpha=0.5,
+                ms=5,
+                label=label if i == 0 else None,
+            )
+            if m["mean"] is not None and np.isfinite(m["mean"]):
+                ax.errorbar(
+                    x,
+                    m["mean"],
+                    yerr=[[m["mean"] - m["ci_low"]], [m["ci_high"] - m["mean"]]],
+                    fmt="s",
+                    color="k",
+                    capsize=3,
+                    ms=4,
+                )
+    ax.set_xticks(
+        range(len(names)), [metrics[n]["label"] for n in names], rotation=20, ha="right", fontsize=8
+    )
+    ax.set(
+        ylabel="fixed-goal success rate",
+        ylim=(-0.02, 1.02),
+        title="(b) precision: success per seed, mean and 95% CI",
+    )
+    ax.legend(fontsize=8)
+    ax = axes[1, 0]
+    centres = (DISTANCE_BINS[:-1] + DISTANCE_BINS[1:]) / 2
+    for name in names:
+        runs = [r for r in found[name].values() if r["complete"]]
+        if not any(len(r["kf_usage"]) > 1 for r in runs):
+            continue  # K_f never varies: nothing to draw
+        profiles = [r["kf_by_distance"] for r in runs]
+        for k, profile in enumerate(profiles):
+            ax.plot(
+                centres,
+                profile,
+                ".-",
+                color=colors[name],
+                alpha=0.6,
+                label=metrics[name]["label"] if k == 0 else None,
+            )
+    ax.set(
+        xlabel="distance to the goal rho_g (m)",
+        ylabel="mean K_f applied",
+        title="(c) two-phase? K_f against distance (top level, one line per seed)",
+    )
+    ax.legend(fontsize=8)
+    ax = axes[1, 1]
+    for name in names:
+        for k, run in enumerate(found[name].values()):
+            level = np.asarray(run["task_level"])
+            if len(level):
+                ax.plot(
+                    level[:, 0],
+                    level[:, 1],
+                    color=colors[name],
+                    alpha=0.5,
+                    lw=1,
+                    label=metrics[name]["label"] if k == 0 else None,
+                )
+    ax.set(
+        xlabel="frames",
+        ylabel="curriculum level",
+        xlim=(0, budget),
+        title="(d) curriculum level during training (one line per seed)",
+    )
+    ax.legend(fontsize=8)
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+    save_figure(fig, path)
+
+
+def table(metrics: dict[str, Any]) -> str:
+    """The headline numbers as a markdown table, one row per method."""
+
+    def cell(m: dict[str, Any], fmt: str) -> str:
+        if m["mean"] is None or not np.isfinite(m["mean"]):
+            return "-"
+        return f"{m['mean']:{fmt}} [{m['ci_low']:{fmt}}, {m['ci_high']:{fmt}}]"
+
+    lines = [
+        "| method | seeds | frames to top | censored | success top | success tight "
+        "| speed m/s | Spearman(rho, K_f) | body wave / CPG Hz | incomplete (seed: frames) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for m in metrics.values():
+        short = ", ".join(f"{r['seed']}: {r['frames']}" for r in m["incomplete"]) or "-"
+        wave = cell(m["body_wave_hz"], ".2f")
+        cpg = cell(m["cpg_hz"], ".2f")
+        lines.append(
+            f"| {m['label']} | {m['seeds']} | {cell(m['frames_to_top'], '.0f')} "
+            f"| {len(m['censored_seeds'])} | {cell(m['success_top'], '.2f')} "
+            f"| {cell(m['success_tight'], '.2f')} | {cell(m['speed_mps'], '.3f')} "
+            f"| {cell(m['two_phase_spearman'], '.2f')} | {wave} / {cpg} | {short} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def report(root: Path, out: Path, budget: int, steps: int, rhythm_steps: int) -> dict[str, Any]:
+    """Read and evaluate the runs under ``root``; write ``metrics.json``, ``table.md`` and
+    ``options_study.png`` into ``out``."""
+    found = collect(root, budget, steps, rhythm_steps)
+    if not found:
+        raise SystemExit(f"no runs under {root} (expected {root}/<method>/seed=<s>)")
+    metrics = {name: summarize_method(runs, METHODS[name], budget) for name, runs in found.items()}
+    plot(found, metrics, budget, out / "options_study.png")
+    write_metrics(
+        out / "metrics.json",
+        {
+            "protocol": "docs/options_study.md",
+            "frames": budget,
+            "tight_radius_m": TIGHT_RADIUS,
+            "eval_steps_per_level": steps,
+            "methods": metrics,
+            "source": source_revision(),
+        },
+    )
+    text = table(metrics)
+    (out / "table.md").write_text(text)
+    print(text, end="")
+    return metrics
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(
+        prog="options_study.py",
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(__doc__.splitlines()[1:]),
+    )
+    parser.add_argument("mode", choices=("run", "report"))
+    parser.add_argument("--root", type=Path, help="runs directory (--quick: a new tmp dir)")
+    parser.add_argument("--out", type=Path, help="report directory (default: --root)")
+    parser.add_argument("--methods", nargs="+", choices=list(METHODS), default=list(MAIN))
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    parser.add_argument("--xi-sweep", action="store_true", help=f"also PPOC with xi in {XI_SWEEP}")
+    parser.add_argument("--frames", type=int, default=FRAMES, help="frame budget per run")
+    parser.add_argument("--jobs", type=int, default=2, help="jobs at once (2 cores: 2)")
+    parser.add_argument("--max-minutes", type=float, help="wall-clock bound of this invocation")
+    parser.add_argument(
+        "--quick", action="store_true", help="smoke test: PPOC, seed 0, 4096 frames, short eval"
+    )
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    steps, rhythm_steps, extra = EVAL_STEPS, RHYTHM_STEPS, ()
+    jobs = [(name, s) for s in args.seeds for name in args.methods]
+    if args.xi_sweep:
+        jobs += [(f"ppoc_until_xi{xi}", s) for s in XI_SEEDS for xi in XI_SWEEP]
+    frames, root = args.frames, args.root or Path("outputs") / "options_study"
+    if args.quick:
+        jobs, frames, extra = [("ppoc_until", 0)], QUICK_FRAMES, QUICK_OVERRIDES
+        steps = rhythm_steps = QUICK_EVAL_STEPS
+        root = args.root or Path(tempfile.mkdtemp(prefix="options_study_"))
+    out = args.out or root
+    failed: list[TrainJob] = []
+    if args.mode == "run":
+        queue = [train_job(root, name, s, frames, extra) for name, s in jobs]
+        print(f"{len(queue)} jobs under {root}, {args.jobs} at a time")
+        failed = run_queue(queue, frames, args.jobs, args.max_minutes, "study_job.log")
+    metrics = report(root, out, frames, steps, rhythm_steps)
+    print(f"wrote {out / 'options_study.png'}, {out / 'metrics.json'}, {out / 'table.md'}")
+    if failed:
+        names = ", ".join(str(j.run_dir) for j in failed)
+        raise SystemExit(f"{len(failed)} jobs failed (see study_job.log in each): {names}")
+    return metrics
+
+
+if __name__ == "__main__":
+    main()

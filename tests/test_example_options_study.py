@@ -1,0 +1,228 @@
+"""examples/options_study.py and its job queue (examples/_runs.py): what is read off the logs,
+the statistics of the evaluation, the composed configs of every method, the queue's bounds."""
+
+import importlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from optionrl.apps.train import compose_config
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES = REPO / "examples"
+
+
+@pytest.fixture(scope="module")
+def study():
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        yield importlib.import_module("options_study")
+    finally:
+        sys.path.remove(str(EXAMPLES))
+
+
+def _write_scalar(run: Path, name: str, rows: list[tuple[int, float]]) -> None:
+    path = run / "logs" / "optionrl" / "scalars" / f"{name}.csv"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(f"{step},{value}\n" for step, value in rows))
+
+
+def _write_training(run: Path, passed_at: int | None, switch_at: int | None, frames=(1, 2, 3, 4)):
+    steps = [1000 * f for f in frames]
+    _write_scalar(run, "wall_time_min", [(s, s / 1000) for s in steps])
+    _write_scalar(
+        run,
+        "task_passed_final",
+        [(s, float(passed_at is not None and s >= passed_at)) for s in steps],
+    )
+    _write_scalar(run, "task_count", [(s, 10.0 * i) for i, s in enumerate(steps, start=1)])
+    _write_scalar(run, "task_level", [(s, float(i)) for i, s in enumerate(steps)])
+    _write_scalar(
+        run, "stage", [(s, float(switch_at is not None and s >= switch_at)) for s in steps]
+    )
+
+
+def test_training_record_reads_the_passing_batch_and_the_stage_switch(study, tmp_path):
+    _write_training(tmp_path / "a", passed_at=3000, switch_at=2000)
+    record = study.training_record(tmp_path / "a", budget=4000)
+    assert record["frames"] == 4000 and record["complete"] and not record["censored"]
+    assert record["frames_to_top"] == 3000.0
+    assert record["tasks_to_top"] == 30.0  # task_count logged with the passing batch
+    assert record["stage_switch_frame"] == 2000
+    assert record["wall_minutes"] == 4.0
+
+
+def test_a_run_that_never_passes_is_censored_at_the_budget(study, tmp_path):
+    _write_training(tmp_path / "b", passed_at=None, switch_at=None, frames=(1, 2))
+    record = study.training_record(tmp_path / "b", budget=4000)
+    assert record["censored"] and not record["complete"]
+    assert record["frames_to_top"] == 4000.0  # the budget, not the frames it reached
+    assert record["tasks_to_top"] == 20.0  # every task it had
+    assert record["stage_switch_frame"] is None
+
+
+def test_tight_level_is_the_last_level_with_the_tight_radius(study):
+    levels = [
+        {"goal_radius": 0.3, "fan_angle_deg": 90, "distance_low": 0.8, "distance_high": 1.0},
+        {"goal_radius": 0.175, "fan_angle_deg": 180, "distance_low": 1.1, "distance_high": 1.26},
+    ]
+    out = study.with_tight_level(levels, 0.1)
+    assert out[:2] == levels and len(out) == 3
+    assert out[2] == {**levels[1], "goal_radius": 0.1}
+    assert levels[1]["goal_radius"] == 0.175  # the input is not modified
+
+
+def _trace(study, rho, kf):
+    rho, kf = np.asarray(rho, float)[:, None], np.asarray(kf, float)[:, None]
+    zeros = np.zeros_like(rho)
+    return study.Trace(
+        dt=0.05,
+        head=np.zeros((len(rho), 1, 2)),
+        goal=np.zeros((len(rho), 1, 2)),
+        rho=rho,
+        speed=zeros,
+        reward=zeros,
+        kf=kf,
+        option=zeros,
+        kf_applied=kf,
+        psi1=zeros,
+        events={},
+        done=zeros > 0,
+    )
+
+
+def test_two_phase_spearman_hand_cases(study):
+    # large K_f far away: perfectly rank-correlated
+    assert study.two_phase_spearman(
+        _trace(study, [0.1, 0.5, 1.0], [0.5, 0.75, 1.0])
+    ) == pytest.approx(1.0)
+    assert study.two_phase_spearman(
+        _trace(study, [0.1, 0.5, 1.0], [1.0, 0.75, 0.5])
+    ) == pytest.approx(-1.0)
+    # ranks (1, 2, 3, 4) against (1, 3, 2, 4): rho = 1 - 6 * 2 / (4 * 15) = 0.8
+    trace = _trace(study, [0.1, 0.2, 0.3, 0.4], [0.45, 0.9, 0.6, 1.05])
+    assert study.two_phase_spearman(trace) == pytest.approx(0.8)
+    # a K_f that never changes says nothing about the claim
+    assert np.isnan(study.two_phase_spearman(_trace(study, [0.1, 0.5, 1.0], [1.0, 1.0, 1.0])))
+
+
+def test_kf_profile_bins_by_distance(study):
+    bins = study.DISTANCE_BINS  # 0.1 m wide from 0
+    trace = _trace(study, [0.05, 0.06, 0.55, 1.35], [0.5, 1.0, 0.75, 1.05])
+    profile = study.kf_profile(trace)
+    assert len(profile) == len(bins) - 1
+    assert profile[0] == pytest.approx(0.75) and profile[5] == pytest.approx(0.75)
+    assert profile[13] == pytest.approx(1.05)
+    assert np.isnan(profile[1]) and np.isnan(profile[12])
+
+
+def _evaluated(frames_to_top, censored, success_top, spearman, complete=True):
+    return {
+        "frames": 4000 if complete else 2000,
+        "complete": complete,
+        "censored": censored,
+        "frames_to_top": frames_to_top,
+        "tasks_to_top": 5.0,
+        "stage_switch_frame": None,
+        "task_level": [],
+        "wall_minutes": 1.0,
+        "success_top": success_top,
+        "success_tight": 0.5,
+        "time_to_goal_top_s": 3.0,
+        "speed_mps": 0.1,
+        "two_phase_spearman": spearman,
+        "kf_usage": {"1": 1.0},
+        "body_wave_hz": 0.9,
+        "cpg_hz": 0.98,
+    }
+
+
+def test_summary_over_seeds_keeps_every_seed_and_lists_the_incomplete_apart(study):
+    runs = {
+        0: _evaluated(1000.0, False, 0.8, float("nan")),
+        1: _evaluated(4000.0, True, 0.6, float("nan")),
+        2: _evaluated(2000.0, True, 0.0, 0.3, complete=False),
+    }
+    m = study.summarize_method(runs, study.METHODS["ppoc"], budget=4000)
+    assert m["seeds"] == 2 and m["seed_ids"] == [0, 1]
+    assert m["frames_to_top"]["per_seed"] == [1000.0, 4000.0]
+    assert m["frames_to_top"]["mean"] == 2500.0
+    # two seeds: every bootstrap resample mean lies between them, the ends included
+    assert (m["frames_to_top"]["ci_low"], m["frames_to_top"]["ci_high"]) == (1000.0, 4000.0)
+    assert m["censored_seeds"] == [1]
+    assert m["success_top"]["mean"] == pytest.approx(0.7)
+    assert np.isnan(m["two_phase_spearman"]["mean"])  # undefined for every seed
+    assert m["incomplete"] == [{"seed": 2, "frames": 2000, "frames_to_top": 2000.0}]
+    assert m["stage_switch_frames"] == [None, None]
+    assert "stage_switch_frames" not in study.summarize_method(runs, study.METHODS["ppo"], 4000)
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["ppoc", "ppoc_until", "ppo", "ppo_kf", "ppoc_rhythm", "ppo_rhythm", "ppoc_until_xi0.01"],
+)
+def test_every_method_composes_on_the_recalibrated_snake(study, name):
+    job = study.train_job(Path("/tmp/study"), name, 3, 614_400, ())
+    overrides = [o for o in job.overrides if not o.startswith(("run_dir=", "resume="))]
+    cfg = compose_config([*overrides, "run_dir=/tmp/unused"])
+    assert cfg.env.factory.snake.fill_rate == 3.5
+    assert cfg.seed == 3 and cfg.total_frames == 614_400
+    assert job.run_dir == Path("/tmp/study") / name / "seed=3"
+    stage_one = cfg.stage.stages[0]
+    if name.startswith("ppoc"):
+        assert stage_one.fixed_option_feature == 1.0 and stage_one.plateau  # the paper's rule
+        until = {"task_passed_final": 1} if name != "ppoc" else {}
+        assert dict(stage_one.get("until") or {}) == until
+    rhythm = cfg.env.factory.tonic_filter
+    assert (rhythm is not None) == name.endswith("rhythm")
+    assert cfg.env.factory.kf_action == (name == "ppo_kf")
+    if name == "ppoc_until_xi0.01":
+        assert cfg.algo.loss.termination_margin == 0.01
+
+
+def test_the_queue_starts_nothing_once_its_time_is_up(monkeypatch, tmp_path):
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        runs = importlib.import_module("_runs")
+    finally:
+        sys.path.remove(str(EXAMPLES))
+    started = []
+    monkeypatch.setattr(runs, "launch", lambda job, overrides, log: started.append(overrides) or 0)
+    done = tmp_path / "done"
+    _write_scalar(done, "wall_time_min", [(100, 1.0)])
+    jobs = [runs.TrainJob(done, ("a",)), runs.TrainJob(tmp_path / "new", ("b",))]
+    assert runs.run_queue(jobs, frames=100, workers=1, max_minutes=60) == []
+    # the finished run is skipped; the other gets the time that is left as its max_minutes
+    assert len(started) == 1 and started[0][0] == "b"
+    assert started[0][1].startswith("max_minutes=") and 59 < float(started[0][1][12:]) <= 60
+    started.clear()
+    runs.run_queue(jobs, frames=100, workers=1, max_minutes=runs.MIN_JOB_MINUTES / 2)
+    assert started == []
+
+
+@pytest.mark.slow
+def test_quick_study_end_to_end(tmp_path):
+    """A real 4096-frame PPOC run, then its evaluation and the report; a second report reads
+    the cached evaluation."""
+    command = [
+        sys.executable,
+        "examples/options_study.py",
+        "run",
+        "--quick",
+        "--root",
+        str(tmp_path),
+    ]
+    subprocess.run(command, cwd=REPO, check=True, capture_output=True, timeout=600)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    m = metrics["methods"]["ppoc_until"]
+    assert metrics["frames"] == 4096 and m["seeds"] == 1
+    assert m["censored_seeds"] == [0]  # 4096 frames never pass the top level
+    assert 0.0 <= m["success_tight"]["mean"] <= 1.0 and m["speed_mps"]["mean"] > 0
+    assert m["stage_switch_frames"] == [None]
+    assert (tmp_path / "options_study.png").stat().st_size > 10_000
+    cache = tmp_path / "ppoc_until" / "seed=0" / "study_eval.json"
+    assert json.loads(cache.read_text())["checkpoint_frames"] == 4096
