@@ -51,6 +51,7 @@ SETTINGS_KEYS = {
     "eval_episodes": "eval.episodes",
     "eval_max_steps": "eval.max_steps",
     "progress_bar": "progress_bar",
+    "torch_threads": "torch_threads",
     "collector_backend": "collector.backend",
     "collector_workers": "collector.workers",
     "seed": "seed",

@@ -72,6 +72,9 @@ class TrainSettings:
     eval_max_steps: int = 1000
     eval_seed: int = 10_000
     progress_bar: bool = True
+    #: torch's intra-op threads for learning, re-applied before every update (closing a TorchRL
+    #: batched env at the end of collection raises the process's count); None leaves it alone.
+    torch_threads: int | None = None
     #: ``single``: one collector in this process; ``multi``: ``collector_workers`` processes
     #: (:mod:`optionrl.train.collectors`), whose env seeds derive from ``seed``; ``ray``: the
     #: same workers as Ray actors (:mod:`optionrl.train.ray_collector`; the Ray instance is the
@@ -302,6 +305,8 @@ class Trainer:
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
         """Advantages on the batch, then ``epochs`` passes of shuffled minibatches."""
         s = self.settings
+        if s.torch_threads is not None and torch.get_num_threads() != s.torch_threads:
+            torch.set_num_threads(s.torch_threads)
         with torch.no_grad():
             self.algorithm.advantage(batch)
         flat = batch.reshape(-1)
