@@ -5,10 +5,10 @@
     python -m benchmarks.goal_env --loop snake_ppoc --num-envs 8   # training loop vs env
     python -m benchmarks.goal_env --steer 2 --levels 0 3 6 --curriculum paper --steps 600
 
-``--baseline N`` rolls N frames with uniformly random actions and K_f drawn from {0.5, 0.75, 1.0}
-and prints the curriculum level and task counts reached and the
-return per ``--max-steps`` steps, so a training curve can be compared against what no learning
-achieves.
+``--baseline N`` rolls N frames with uniformly random actions and K_f drawn from {0.5, 0.75, 1.0} on
+the ``--snake`` preset (default ``paper_kf``, the configs' default snake) and prints the curriculum
+level and task counts reached and the return per ``--max-steps`` steps, so a training curve can be
+compared against what no learning achieves.
 
 ``--steer GAIN`` runs the hand-written controller ``a_i = GAIN * theta_g`` on every link with
 K_f = 1 (no learning; Table II DR on, ``--nominal`` for the nominal snake) at each of
@@ -50,6 +50,7 @@ import torch
 
 from benchmarks.trainer import frames_per_second
 from optionrl.apps.train import compose_config
+from optionrl_envs.snake.config import PRESETS, SnakeConfig
 from optionrl_envs.tasks.evaluation import goal_env
 from optionrl_envs.tasks.snake_goal import load_curriculum, make_snake_goal_env
 
@@ -77,13 +78,17 @@ def throughput(num_envs: int, steps: int, curriculum: str) -> float:
     return num_envs * steps / (time.perf_counter() - start)
 
 
-def baseline(frames: int, num_envs: int, curriculum: str, max_steps: int) -> dict[str, float]:
-    """Task metrics after ``frames`` frames of random actions (DR on, as in the quick run), and
-    the mean reward per step times ``max_steps`` (comparable to the trainer's episode_return)."""
+def baseline(
+    frames: int, num_envs: int, curriculum: str, max_steps: int, snake: str = "paper_kf"
+) -> dict[str, float]:
+    """Task metrics after ``frames`` frames of random actions (DR on, as in the quick run) on
+    the snake preset ``snake`` (:data:`~optionrl_envs.snake.config.PRESETS`), and the mean
+    reward per step times ``max_steps`` (comparable to the trainer's episode_return)."""
     env = make_snake_goal_env(
         num_envs,
         load_curriculum(curriculum),
         domain_randomization={"enabled": True},
+        snake=SnakeConfig.preset(snake),
         max_steps=max_steps,
         seed=0,
     )
@@ -372,6 +377,9 @@ def main() -> None:
     parser.add_argument("--curriculum", default="quick")
     parser.add_argument("--baseline", type=int, default=0, help="frames of the random baseline")
     parser.add_argument("--max-steps", type=int, default=500)
+    parser.add_argument(
+        "--snake", default="paper_kf", choices=sorted(PRESETS), help="snake preset (--baseline)"
+    )
     parser.add_argument("--loop", metavar="EXPERIMENT", help="time this training experiment")
     parser.add_argument("--iterations", type=int, default=5, help="training iterations (--loop)")
     parser.add_argument("--setups", action="store_true", help="compare LOOP_SETUPS (--loop)")
@@ -420,7 +428,9 @@ def main() -> None:
         print(f"{rates['env']:.0f} frames/s, loop/env {rates['loop'] / rates['env']:.2f}")
         return
     if args.baseline:
-        metrics = baseline(args.baseline, args.num_envs[0], args.curriculum, args.max_steps)
+        metrics = baseline(
+            args.baseline, args.num_envs[0], args.curriculum, args.max_steps, args.snake
+        )
         keys = ("task_level", "task_count", "task_reached", "task_starved", "task_missed")
         print(" ".join(f"{k}={metrics[k]:.0f}" for k in keys), end=" ")
         print(f"episode_return={metrics['episode_return']:.1f}")

@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import optionrl_envs
+from optionrl_envs.snake.config import PRESETS
 
 DPI = 150
 REPO = Path(__file__).resolve().parents[1]
@@ -31,6 +32,17 @@ def make_parser(name: str, description: str, quick: bool = True) -> argparse.Arg
     if quick:
         parser.add_argument("--quick", action="store_true", help="tiny run (seconds) for tests")
     return parser
+
+
+def add_snake_argument(parser: argparse.ArgumentParser) -> None:
+    """``--snake NAME``: the snake preset (:data:`~optionrl_envs.snake.config.PRESETS`), by
+    default ``paper_kf``, the configs' default snake."""
+    parser.add_argument(
+        "--snake",
+        default="paper_kf",
+        choices=sorted(PRESETS),
+        help="snake preset: paper_kf (the configs' default) or lagged (the first calibration)",
+    )
 
 
 def save_figure(fig: plt.Figure, path: Path) -> None:

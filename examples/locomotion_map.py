@@ -8,7 +8,8 @@ transient
 the velocity is the centre-of-mass displacement along the initial heading (+x) over a whole
 number of CPG periods divided by that time (:func:`_common.whole_period_velocity`).
 
-Run: ``python examples/locomotion_map.py --out docs/figures`` (``--quick`` for a smoke test).
+Run: ``python examples/locomotion_map.py --out docs/figures`` (``--quick`` for a smoke test;
+``--snake lagged`` for the first calibration, default ``paper_kf``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import (
+    add_snake_argument,
     make_parser,
     print_summary,
     save_figure,
@@ -201,13 +203,14 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--window", type=float, default=3.3, help="averaging window (s)")
     parser.add_argument("--batch-size", type=int, default=50, help="snakes per SnakeSim batch")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
+    add_snake_argument(parser)
     args = parser.parse_args(argv)
     source = source_revision()  # before the simulation imports/uses the working tree
     if args.quick:
         args.n_amplitude, args.n_kf, args.transient, args.window = 2, 3, 1.0, 1.2
         args.workers = 1
 
-    config = SnakeConfig()
+    config = SnakeConfig.preset(args.snake)
     run = MapRun(
         args.transient, args.window, cpg_period(SnakeSim(config).drive.params, config.cpg_dt)
     )
@@ -229,6 +232,7 @@ def main(argv: list[str] | None = None) -> dict:
     valid = ~diverged
     kk = np.broadcast_to(kfs, velocity.shape)
     metrics = {
+        "snake": args.snake,
         "figure": "paper Fig. ampfreqvel",
         "velocity_definition": (
             "centre-of-mass displacement along the initial heading (+x) over "

@@ -18,7 +18,8 @@ Turn rate (rad/s, + = counter-clockwise): the least-squares slope over time of t
 direction of the centre-of-mass chords between whole-period samples after the transient
 (:func:`turn_rate`); on a circle of angular velocity omega every chord turns by omega P.
 
-Run: ``python examples/steering.py --out docs/figures`` (``--quick`` for a smoke test).
+Run: ``python examples/steering.py --out docs/figures`` (``--quick`` for a smoke test; ``--snake
+lagged`` for the first calibration, default ``paper_kf``).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import (
+    add_snake_argument,
     make_parser,
     print_summary,
     save_figure,
@@ -220,12 +222,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--duration", type=float, default=160.0, help="simulated time (s)")
     parser.add_argument("--transient", type=float, default=5.0, help="ignored start (s)")
     parser.add_argument("--control-dt", type=float, default=0.01, help="control interval (s)")
+    add_snake_argument(parser)
     args = parser.parse_args(argv)
     source = source_revision()  # before the simulation imports/uses the working tree
     if args.quick:
         args.duration, args.transient, args.control_dt = 3.0, 0.5, 0.02
 
-    config = dataclasses.replace(SnakeConfig(), control_timestep=args.control_dt)
+    config = dataclasses.replace(SnakeConfig.preset(args.snake), control_timestep=args.control_dt)
     period = cpg_period(SnakeSim(config).drive.params, config.cpg_dt)
     start = time.perf_counter()
     res = simulate_runs(config, period, args.duration)
@@ -246,6 +249,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     plot_turn(out / f"{PREFIX}_turn.png", res, period, 3, caption)
     metrics = {
+        "snake": args.snake,
         "figure": "paper Fig. turn (a)-(d)",
         "turn_rate_definition": (
             "least-squares slope of the unwrapped direction of centre-of-mass chords between "

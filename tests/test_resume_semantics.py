@@ -133,3 +133,16 @@ def test_hydra_config_dir_records_the_resumed_overrides(tmp_path):
     overrides = load_checkpoint(tmp_path / "checkpoints" / "last.pt")["overrides"]
     assert "algo.hidden=[8,8]" in overrides and "total_frames=192" in overrides
     assert yaml.safe_load(yaml.safe_dump(overrides)) == overrides
+
+
+def test_resuming_a_run_saved_before_the_paper_kf_default_says_how():
+    """Runs saved with ``env.factory.snake: {}`` are on the lagged snake; today's default adds
+    ``fill_rate``: the refusal names the override that continues them."""
+    saved = {"env": {"factory": {"snake": {}}}}
+    requested = {"env": {"factory": {"snake": {"fill_rate": 3.5}}}}
+    with pytest.raises(
+        CheckpointError,
+        match=r"fill_rate: saved <absent>, requested 3.5 .*snake@env.factory.snake=lagged",
+    ):
+        check_resume_config(saved, requested, "old.pt")
+    assert check_resume_config(saved, {"env": {"factory": {"snake": {}}}}, "old.pt") == []

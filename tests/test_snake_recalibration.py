@@ -49,7 +49,7 @@ def test_new_fields_default_to_todays_lagged_chambers():
 
 
 def test_preset_changes_only_the_chamber_flow():
-    assert SnakeConfig.preset("paper_kf") is PRESET and PRESETS["default"] == SnakeConfig()
+    assert SnakeConfig.preset("paper_kf") is PRESET and PRESETS["lagged"] == SnakeConfig()
     changed = {
         f.name
         for f in dataclasses.fields(SnakeConfig)

@@ -21,9 +21,12 @@ from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl_envs.snake.simulator import SnakeSim
 
 # 8 iterations of 64 frames on 2 snakes; stage 1 (K_f fixed at 1.0, beta = 0) hands over to
-# stage 2 at 256 frames; a 2-task success window with near goals moves the curriculum level.
+# stage 2 at 256 frames; a 2-task success window with near goals moves the curriculum level (on
+# the lagged snake, whose chambers answer at once: the untrained flow-limited one is too slow to
+# reach them in 512 frames, and this test is about resuming across both changes, not physics).
 SHORT_SNAKE_RUN = [
     "experiment=snake_quick",
+    "snake@env.factory.snake=lagged",
     "stage=paper",
     "+stage.stages.0.max_frames=256",
     "env.num_envs=2",

@@ -1,10 +1,12 @@
 # Soft snake goal tracking (paper Sec. V): B natively batched MuJoCo snakes with a CPG actuator,
 # task curriculum and Table II domain randomisation (envs/tasks/snake_goal.py).
 # Swap the tables with e.g. `curriculum@env.factory.curriculum=paper` or
-# `domain_randomization@env.factory.domain_randomization=off`.
+# `domain_randomization@env.factory.domain_randomization=off`, and the snake model with
+# `snake@env.factory.snake=lagged` (conf/snake: paper_kf, the default, or lagged, the first one).
 defaults:
   - /curriculum@factory.curriculum: quick
   - /domain_randomization@factory.domain_randomization: table_ii
+  - /snake@factory.snake: paper_kf
   - _self_
 factory:
   _target_: optionrl_envs.tasks.snake_goal.make_snake_goal_env
@@ -18,7 +20,7 @@ factory:
     starve_time: 0.06 # s (paper: 60 ms)
     miss_steps: 30 # control steps with v_g < 0 (paper: 30)
     max_task_time: 60.0 # s
-  snake: {} # SnakeConfig overrides, e.g. {n_links: 6}
+  # snake: SnakeConfig overrides from conf/snake (add more, e.g. +env.factory.snake.n_links=6)
   max_steps: 1000 # control steps per physical episode (50 s at 20 Hz)
   seed: null # the app seeds the env (env.set_seed)
   action_bound: 3.0 # CPG action a in [-3, 3]: tonic inputs sigmoid(a) in [0.05, 0.95]

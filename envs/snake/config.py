@@ -56,14 +56,15 @@ class SnakeConfig:
       a constant r_v is an approximation (see README for r_v < r_f).
 
     Recalibration preset (envs/snake/README.md "K_f as the speed lever"):
-    :data:`PAPER_KF_CALIBRATION` = ``SnakeConfig(fill_rate=3.5)``, the one change from the
-    defaults. Physics in one line: choked valve flow (e.g. 40 psig supply, C_d A = 0.016 mm^2,
-    valve plus tether tubing) into a soft chamber of effective volume V + p dV/dp ~ 50 mL
-    (20 mL + 14.7 psi x 2 mL/psi) fills at ~3.5 psi/s. Consequence (measured, README): the bend
-    amplitude of a fast CPG rhythm is set by the flow (r_f x the fill time, whatever the tonic
-    amplitude) and grows with the period, so speed rises with K_f at every amplitude and the
-    amplitude hardly matters (paper Sec. IV-C). The defaults stay today's lagged chambers until
-    the policy is retrained.
+    :data:`PAPER_KF_CALIBRATION` = ``SnakeConfig(fill_rate=3.5)``, the one change from the defaults,
+    and the snake of the Hydra configs (``conf/snake/paper_kf.yaml``). Physics in one line: choked
+    valve flow (e.g. 40 psig supply, C_d A = 0.016 mm^2, valve plus tether tubing) into a soft
+    chamber of effective volume V + p dV/dp ~ 50 mL (20 mL + 14.7 psi x 2 mL/psi) fills at ~3.5
+    psi/s. Consequence (measured, README): the bend amplitude of a fast CPG rhythm is set by the
+    flow (r_f x the fill time, whatever the tonic amplitude) and grows with the period, so speed
+    rises with K_f at every amplitude and the amplitude hardly matters (paper Sec. IV-C).
+    ``SnakeConfig()`` itself keeps the first, lagged chambers (preset ``lagged``), which the configs
+    saved before the switch rebuild.
 
     Friction (docs/design.md §5): ``ground_friction`` (Table II 0.1-1.5) is the sliding friction of
     every wheel-ground contact (the floor has contact priority, so MuJoCo uses the floor's value
@@ -193,7 +194,7 @@ class SnakeConfig:
 
     @classmethod
     def preset(cls, name: str) -> SnakeConfig:
-        """A named configuration of :data:`PRESETS` (``"default"``, ``"paper_kf"``)."""
+        """A named configuration of :data:`PRESETS` (``"lagged"``, ``"paper_kf"``)."""
         if name not in PRESETS:
             raise ValueError(f"unknown snake preset {name!r}; use one of {sorted(PRESETS)}.")
         return PRESETS[name]
@@ -228,10 +229,11 @@ class SnakeConfig:
         ]
 
 
-#: Issue 8 §2 recalibration (envs/snake/README.md "K_f as the speed lever"): flow-limited chambers
-#: filling and venting at 3.5 psi/s; everything else is the default. As Hydra overrides:
-#: ``env.factory.snake={fill_rate:3.5}``.
+#: The recalibration (envs/snake/README.md "K_f as the speed lever"): flow-limited chambers
+#: filling and venting at 3.5 psi/s; everything else as ``SnakeConfig()``. It is the default
+#: snake of the Hydra configs (``conf/snake/paper_kf.yaml``); ``SnakeConfig()`` itself stays the
+#: first, lagged calibration, which configs saved before (``env.factory.snake: {}``) rebuild.
 PAPER_KF_CALIBRATION = SnakeConfig(fill_rate=3.5)
 
-#: Named snake configurations (:meth:`SnakeConfig.preset`).
-PRESETS = {"default": SnakeConfig(), "paper_kf": PAPER_KF_CALIBRATION}
+#: Named snake configurations (:meth:`SnakeConfig.preset`), as ``conf/snake/<name>.yaml``.
+PRESETS = {"lagged": SnakeConfig(), "paper_kf": PAPER_KF_CALIBRATION}

@@ -1,7 +1,7 @@
 """Open-loop speed table (paper Fig. ampfreqvel): head-first speed over tonic amplitude x K_f.
 
 ``python -m optionrl_envs.snake.speed_table [--amplitudes 0.4,0.5,0.8,1.0] [--kfs 0.45,...]
-[--seconds 12] [--preset default|paper_kf]`` prints one row per amplitude (m/s along the mean
+[--seconds 12] [--preset paper_kf|lagged]`` prints one row per amplitude (m/s along the mean
 heading, negative = tail first) and the Spearman correlation of speed with K_f. All snakes of
 the table run as one batch. ``--preset`` picks a named :class:`SnakeConfig`
 (:data:`~optionrl_envs.snake.config.PRESETS`; ``paper_kf`` = the recalibration on which K_f is
@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> np.ndarray:
     parser.add_argument("--amplitudes", default="0.4,0.5,0.6,0.8,1.0")
     parser.add_argument("--kfs", default="0.45,0.6,0.75,0.9,1.0,1.05")
     parser.add_argument("--seconds", type=float, default=12.0)
-    parser.add_argument("--preset", default="default", choices=sorted(PRESETS))
+    parser.add_argument("--preset", default="paper_kf", choices=sorted(PRESETS))
     args = parser.parse_args(argv)
     amplitudes = np.array([float(a) for a in args.amplitudes.split(",")])
     kfs = np.array([float(k) for k in args.kfs.split(",")])

@@ -36,6 +36,11 @@ INVOCATION_SETTINGS = (
     "env.factory.physics_threads",
     "collector.ray_address",  # where this invocation's workers run (same results anywhere)
 )
+#: Keys whose default came with a later optionrl: what to add to resume a run saved before.
+CHANGED_DEFAULTS = {
+    "env.factory.snake.fill_rate": "the run is on the lagged snake, saved before paper_kf became "
+    "the default: add snake@env.factory.snake=lagged",
+}
 #: Config keys (and everything under them) that a resumed run may change.
 RESUME_MAY_CHANGE = (
     *INVOCATION_SETTINGS,
@@ -133,7 +138,9 @@ def check_resume_config(
             return "<absent>" if value is MISSING else repr(value)
 
         lines = "\n".join(
-            f"  {key}: saved {show(old)}, requested {show(new)}" for key, old, new in refused
+            f"  {key}: saved {show(old)}, requested {show(new)}"
+            + (f" ({CHANGED_DEFAULTS[key]})" if old is MISSING and key in CHANGED_DEFAULTS else "")
+            for key, old, new in refused
         )
         raise CheckpointError(
             f"cannot resume {source}: the requested config differs from the saved run's in "
