@@ -347,6 +347,8 @@ def plot(found: dict[str, dict[int, Any]], metrics: dict[str, Any], budget: int,
                 ms=4,
             )
     ax.axvline(budget, color="grey", ls=":", lw=1)
+    ax.set_xlim(0, 1.05 * budget)
+    ax.set_ylim(-0.6, len(names) - 0.4)
     ax.set_yticks(range(len(names)), [metrics[n]["label"] for n in names], fontsize=8)
     ax.set(
         xlabel="frames to the top level (hollow: never passed, at the budget)",
@@ -382,6 +384,7 @@ def plot(found: dict[str, dict[int, Any]], metrics: dict[str, Any], budget: int,
     ax.set_xticks(
         range(len(names)), [metrics[n]["label"] for n in names], rotation=20, ha="right", fontsize=8
     )
+    ax.set_xlim(-0.5, len(names) - 0.5)
     ax.set(
         ylabel="fixed-goal success rate",
         ylim=(-0.02, 1.02),
@@ -404,12 +407,22 @@ def plot(found: dict[str, dict[int, Any]], metrics: dict[str, Any], budget: int,
                 alpha=0.6,
                 label=metrics[name]["label"] if k == 0 else None,
             )
+    if ax.lines:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(
+            0.5,
+            0.5,
+            "K_f never varied in an evaluated run",
+            ha="center",
+            color="grey",
+            transform=ax.transAxes,
+        )
     ax.set(
         xlabel="distance to the goal rho_g (m)",
         ylabel="mean K_f applied",
         title="(c) two-phase? K_f against distance (top level, one line per seed)",
     )
-    ax.legend(fontsize=8)
     ax = axes[1, 1]
     for name in names:
         for k, run in enumerate(found[name].values()):
