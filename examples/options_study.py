@@ -21,7 +21,8 @@ that reached the budget, from ``checkpoints/last.pt``, deterministic, domain ran
 - ``two_phase_spearman``: Spearman's rank correlation between the distance to the goal rho_g and
   the K_f the CPG ran at, over every step of every snake of the top-level evaluation (the paper
   predicts > 0: large K_f far away); undefined (null) when K_f never varies;
-- ``kf_usage``: the share of those steps at each K_f;
+- ``kf_usage``: the share of those steps at each K_f (options, fixed K_f), or for a K_f set
+  continuously (``ppo_kf``) the share in each of :data:`KF_BINS`;
 - ``body_wave_hz`` against ``cpg_hz``: the body wave's frequency (peak of the summed curvature
   spectra) and the CPG's own frequency at the mean K_f, one snake, :data:`RHYTHM_STEPS` steps at
   the top level (``examples/rhythm_analysis.py``).
@@ -116,6 +117,8 @@ EVAL_SEED = 0  # level i's goals are drawn with seed EVAL_SEED + i, as scenario=
 RHYTHM_STEPS = 1000
 NPERSEG = 400  # Welch segment of the rhythm analysis (20 s)
 DISTANCE_BINS = np.linspace(0.0, 1.4, 15)  # m, of the K_f-against-distance panel
+MAX_DISCRETE_KF = 12  # more distinct K_f values than this: a continuous K_f, binned
+KF_BINS = np.linspace(0.45, 1.05, 7)  # the snake's K_f range in 0.1 bins
 # --quick: the whole path in a few minutes of CPU
 QUICK_FRAMES = 4096
 QUICK_OVERRIDES = ("collector.frames_per_batch=2048", "eval.every=0")
@@ -178,6 +181,19 @@ def two_phase_spearman(trace: Trace) -> float:
     return float(spearmanr(rho, kf).statistic)
 
 
+def kf_usage(kf: np.ndarray) -> dict[str, float]:
+    """Share of the steps at each K_f value (at most :data:`MAX_DISCRETE_KF` distinct values),
+    else in each :data:`KF_BINS` bin, keyed ``"lo-hi"``."""
+    values, counts = np.unique(np.round(kf, 4), return_counts=True)
+    if len(values) <= MAX_DISCRETE_KF:
+        return {f"{v:g}": float(c / kf.size) for v, c in zip(values, counts, strict=True)}
+    counts, edges = np.histogram(kf, bins=KF_BINS)
+    return {
+        f"{lo:g}-{hi:g}": float(c / kf.size)
+        for lo, hi, c in zip(edges[:-1], edges[1:], counts, strict=True)
+    }
+
+
 def kf_profile(trace: Trace) -> list[float]:
     """Mean applied K_f per :data:`DISTANCE_BINS` bin of the distance to the goal (NaN where
     empty)."""
@@ -217,8 +233,6 @@ def evaluate_run(checkpoint: Path, steps: int, rhythm_steps: int) -> dict[str, A
     finally:
         env.close()
     top_metrics = tracking_metrics(at_top)
-    kf = at_top.kf_applied.ravel()
-    values, counts = np.unique(np.round(kf, 4), return_counts=True)
     env, policy, _ = load_run(checkpoint, single_snake(rhythm_steps), seed=EVAL_SEED)
     try:
         base = goal_env(env)
@@ -240,7 +254,7 @@ def evaluate_run(checkpoint: Path, steps: int, rhythm_steps: int) -> dict[str, A
         "success_tight": tight["success_rate"],
         "tasks_tight": tight["tasks"],
         "two_phase_spearman": two_phase_spearman(at_top),
-        "kf_usage": {f"{v:g}": float(c / kf.size) for v, c in zip(values, counts, strict=True)},
+        "kf_usage": kf_usage(at_top.kf_applied.ravel()),
         "kf_by_distance": kf_profile(at_top),
         "body_wave_hz": rhythm["body_wave_hz"],
         "cpg_hz": rhythm["cpg_frequency_at_kf_hz"],

@@ -226,3 +226,23 @@ def test_quick_study_end_to_end(tmp_path):
     assert (tmp_path / "options_study.png").stat().st_size > 10_000
     cache = tmp_path / "ppoc_until" / "seed=0" / "study_eval.json"
     assert json.loads(cache.read_text())["checkpoint_frames"] == 4096
+
+
+def test_kf_usage_counts_options_and_bins_a_continuous_kf(study):
+    assert study.kf_usage(np.array([1.0, 1.0, 0.75, 0.45])) == {
+        "0.45": 0.25,
+        "0.75": 0.25,
+        "1": 0.5,
+    }
+    continuous = np.linspace(0.45, 1.05, 600)  # one K_f per step, as PPO with K_f as an action
+    usage = study.kf_usage(continuous)
+    assert list(usage) == [
+        "0.45-0.55",
+        "0.55-0.65",
+        "0.65-0.75",
+        "0.75-0.85",
+        "0.85-0.95",
+        "0.95-1.05",
+    ]
+    assert sum(usage.values()) == pytest.approx(1.0)
+    assert all(v == pytest.approx(1 / 6, abs=0.01) for v in usage.values())
