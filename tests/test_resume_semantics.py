@@ -146,3 +146,30 @@ def test_resuming_a_run_saved_before_the_paper_kf_default_says_how():
     ):
         check_resume_config(saved, requested, "old.pt")
     assert check_resume_config(saved, {"env": {"factory": {"snake": {}}}}, "old.pt") == []
+
+
+def test_saved_value_appends_replay_as_add_or_override():
+    """A run saved with ``+env.factory.snake.fill_rate=3.5`` (before paper_kf was the default)
+    must still resume now that the default config holds the key; group appends stay as saved."""
+    saved = [
+        "experiment=snake_ppoc",
+        "+env.factory.snake.fill_rate=3.5",
+        "+stage.stages.0.until={task_passed_final:1}",
+        "++a.b=1",
+        "+logger=wandb",
+        "+snake@env.factory.snake=lagged",
+        "max_minutes=40",
+    ]
+    assert merge_overrides(saved, ["total_frames=10"]) == [
+        "experiment=snake_ppoc",
+        "++env.factory.snake.fill_rate=3.5",
+        "++stage.stages.0.until={task_passed_final:1}",
+        "++a.b=1",
+        "+logger=wandb",
+        "+snake@env.factory.snake=lagged",
+        "total_frames=10",
+    ]
+    cfg = compose_config(merge_overrides(saved[:3], ["run_dir=/tmp/unused"]))
+    assert (
+        cfg.env.factory.snake.fill_rate == 3.5 and cfg.stage.stages[0].until.task_passed_final == 1
+    )

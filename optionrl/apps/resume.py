@@ -80,12 +80,23 @@ def override_key(override: str) -> str:
     return override.split("=", 1)[0].lstrip("+~")
 
 
+def replayable(override: str) -> str:
+    """A saved override as it can be replayed on today's configs: a value appended with ``+``
+    (``+a.b=v``) becomes add-or-override (``++a.b=v``), since a later default may hold that key
+    by now (as ``env.factory.snake.fill_rate`` does). Config-group appends (``+group=x``,
+    ``+group@pkg=x``, ``+group/sub=x``) stay as saved."""
+    key = override.split("=", 1)[0]
+    if key.startswith("+") and not key.startswith("++") and "." in key and not set("@/") & set(key):
+        return "+" + override
+    return override
+
+
 def merge_overrides(saved: Sequence[str], new: Sequence[str]) -> list[str]:
-    """``saved`` overrides, less :data:`INVOCATION_SETTINGS` and each key that ``new`` sets,
-    followed by ``new``."""
+    """``saved`` overrides (:func:`replayable`), less :data:`INVOCATION_SETTINGS` and each key
+    that ``new`` sets, followed by ``new``."""
     replaced = {override_key(o) for o in new}
     return [
-        o
+        replayable(o)
         for o in saved
         if override_key(o) not in replaced and not _under(override_key(o), INVOCATION_SETTINGS)
     ] + list(new)
