@@ -4,9 +4,11 @@ Runs one short ``optionrl-train`` (``--experiment``, ``--frames``, seed 0) in a 
 setting of :data:`SETTINGS`: twice as is (the same machine, the same process setup), then with
 the CPU kernels that torch and MKL pick on another CPU forced here (``ATEN_CPU_CAPABILITY=avx2``:
 torch's own vectorised kernels as on a CPU without AVX-512; ``MKL_ENABLE_INSTRUCTIONS=AVX2``:
-MKL's BLAS likewise), and with 2 torch threads (a reduction split differently). For each it
-prints the first logged frame at which the run's per-batch losses or returns differ from the
-first run's (``identical`` if none) and the last logged return, then one JSON line.
+MKL's BLAS likewise), with 2 torch threads (a reduction split differently), and with MKL's
+conditional numerical reproducibility pinned to its AVX2 path (``MKL_CBWR=AVX2``) on both kinds
+of kernels. For each it prints the first logged frame at which the run's per-batch losses or
+returns differ from the run it is compared with (``identical`` if none) and the last logged
+return, then one JSON line.
 
     python -m benchmarks.reproducibility                     # experiment=snake_quick, 20,480 frames
     python -m benchmarks.reproducibility --frames 8192 --experiment pendulum_ppoc
@@ -26,13 +28,21 @@ import numpy as np
 
 from optionrl.train.loggers import read_csv_scalar
 
-#: name -> (extra environment variables, extra overrides)
-SETTINGS: dict[str, tuple[dict[str, str], tuple[str, ...]]] = {
-    "reference": ({}, ()),
-    "again": ({}, ()),
-    "torch_avx2": ({"ATEN_CPU_CAPABILITY": "avx2"}, ()),
-    "mkl_avx2": ({"MKL_ENABLE_INSTRUCTIONS": "AVX2"}, ()),
-    "torch_threads_2": ({}, ("torch_threads=2",)),
+#: name -> (extra environment variables, extra overrides, the run it is compared with)
+SETTINGS: dict[str, tuple[dict[str, str], tuple[str, ...], str]] = {
+    "reference": ({}, (), "reference"),
+    "again": ({}, (), "reference"),
+    "torch_avx2": ({"ATEN_CPU_CAPABILITY": "avx2"}, (), "reference"),
+    "mkl_avx2": ({"MKL_ENABLE_INSTRUCTIONS": "AVX2"}, (), "reference"),
+    "torch_threads_2": ({}, ("torch_threads=2",), "reference"),
+    # MKL's conditional numerical reproducibility pinned to its AVX2 code path, on this CPU's
+    # kernels and on AVX2-only kernels: equal if pinning makes AVX2 and AVX-512 machines agree
+    "mkl_cbwr_avx2": ({"MKL_CBWR": "AVX2"}, (), "reference"),
+    "mkl_cbwr_avx2_on_avx2": (
+        {"MKL_CBWR": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"},
+        (),
+        "mkl_cbwr_avx2",
+    ),
 }
 COMPARED = ("train/loss_objective", "train/loss_critic", "episode_return")
 
@@ -76,16 +86,17 @@ def main() -> None:
     args = parser.parse_args()
     root = Path(tempfile.mkdtemp(prefix="reproducibility_"))
     results = {}
-    for name, (env, extra) in SETTINGS.items():
+    for name, (env, extra, reference) in SETTINGS.items():
         train(root / name, args.experiment, args.frames, env, extra)
-        differs = first_difference(root / name, root / "reference")
+        differs = first_difference(root / name, root / reference)
         last = float(read_csv_scalar(root / name, "episode_return")[-1, 1])
-        results[name] = {"first_different_frame": differs, "last_episode_return": last}
-        print(
-            f"{name:16s} {'identical' if differs is None else f'differs from frame {differs}':28s} "
-            f"last episode_return {last:.4f}",
-            flush=True,
-        )
+        results[name] = {
+            "compared_with": reference,
+            "first_different_frame": differs,
+            "last_episode_return": last,
+        }
+        verdict = "identical" if differs is None else f"differs from frame {differs}"
+        print(f"{name:22s} vs {reference:14s} {verdict:26s} last return {last:.4f}", flush=True)
     print(json.dumps({"experiment": args.experiment, "frames": args.frames, **results}))
 
 
