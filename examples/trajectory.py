@@ -8,6 +8,8 @@ runs the policy deterministically. Writes
   green circles of the level's radius, failed ones dashed grey, the goal in force at the end
   red; below, the CPG output psi_1(t) with option switches (dashed) and K_f (right axis);
 - ``simrealresult.png``: head x-y, x-t and y-t with the goal-reach times;
+- with ``--video``: ``trajectory.mp4`` (a second rollout, one frame per step) and
+  ``video_frames.png``, four evenly spaced frames of it;
 - ``metrics.json``: goals reached, mean COM speed (paper: 0.083 m/s in simulation) and the
   two-phase check: mean K_f while far from the goal (rho_g above its median) vs near it; the paper
   reports a large K_f (low frequency) far away and a smaller K_f near the goal.
@@ -20,6 +22,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import imageio.v3 as iio
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
@@ -123,6 +126,19 @@ def plot_simrealresult(trace: Trace, path: Path) -> None:
     save_figure(fig, path)
 
 
+def plot_video_frames(video: Path, steps: int, dt: float, path: Path, count: int = 4) -> None:
+    """``count`` evenly spaced frames of ``video`` (one per control step of ``dt`` s, the first
+    and the last included) side by side, each titled with its step and time."""
+    frames = iio.imread(video)
+    picks = np.linspace(0, steps, count).round().astype(int)
+    fig, axes = plt.subplots(1, count, figsize=(3.2 * count, 3.4))
+    for ax, k in zip(axes, picks, strict=True):
+        ax.imshow(frames[k])
+        ax.set_title(f"step {k} ({k * dt:.0f} s)", fontsize=9)
+        ax.axis("off")
+    save_figure(fig, path)
+
+
 def main() -> None:
     parser = make_parser("trajectory", __doc__.splitlines()[0])
     parser.add_argument("--checkpoint", type=Path, required=True, help="a checkpoints/*.pt file")
@@ -141,7 +157,10 @@ def main() -> None:
     with task.tracking.hold_level(level):
         trace = rollout_trace(env, policy, steps)
         if args.video:  # a second rollout of the same length, one frame per step
-            print(record_video(env, policy, args.out / "trajectory.mp4", steps=steps))
+            video = record_video(env, policy, args.out / "trajectory.mp4", steps=steps)
+            dt = task.tracking.control_dt
+            plot_video_frames(video, steps, dt, args.out / "video_frames.png")
+            print(video)
     env.close()
     radius = task.tracking.tracker.curriculum.levels[level].goal_radius
     plot_trajresult(trace, radius, args.out / "trajresult.png")

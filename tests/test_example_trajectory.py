@@ -47,9 +47,10 @@ def test_trajectory_script_on_a_tiny_checkpoint(tmp_path):
     checkpoint = make_tiny_checkpoint(tmp_path / "run")
     out = tmp_path / "fig"
     cmd = [sys.executable, "examples/trajectory.py", "--checkpoint", str(checkpoint)]
-    subprocess.run([*cmd, "--out", str(out), "--quick"], cwd=REPO, check=True)
-    for name in ("trajresult.png", "simrealresult.png"):
+    subprocess.run([*cmd, "--out", str(out), "--quick", "--video"], cwd=REPO, check=True)
+    for name in ("trajresult.png", "simrealresult.png", "video_frames.png"):
         assert (out / name).stat().st_size > 10_000
+    assert (out / "trajectory.mp4").stat().st_size > 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["steps"] == 120 and m["level"] == 0 and m["snakes"] == 1
     assert 0 <= m["goals_reached"] <= m["tasks_ended"]
