@@ -25,6 +25,8 @@ from optionrl.train.checkpoint import (
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "docs" / "checkpoints" / "snake_ppoc.pt"
+#: the first shipped checkpoint (lagged snake), saved before env.batch_arg
+SHIPPED_LAGGED = REPO / "docs" / "checkpoints" / "snake_ppoc_lagged.pt"
 
 
 class WritesAFile:
@@ -124,9 +126,10 @@ def test_migrate_command_demands_trust(tmp_path):
     assert load_checkpoint(tmp_path / "b.pt")["model"]["w"].tolist() == [1.0, 1.0]
 
 
-def test_shipped_checkpoint_is_in_the_safe_format():
-    torch.load(SHIPPED, weights_only=True)
-    state = load_checkpoint(SHIPPED)
+@pytest.mark.parametrize("path", [SHIPPED, SHIPPED_LAGGED], ids=["paper_kf", "lagged"])
+def test_shipped_checkpoints_are_in_the_safe_format(path):
+    torch.load(path, weights_only=True)
+    state = load_checkpoint(path)
     assert state["config"]["env"]["factory"]["_target_"].startswith("optionrl_envs.")
 
 
@@ -146,8 +149,9 @@ def test_a_saved_native_batch_size_is_moved_to_env_num_envs():
     assert checkpoint.upgrade_config({"env": rooms})["env"]["batch_arg"] == "batch_size"
     serial = {"batching": "serial", "num_envs": 2, "factory": {"num_envs": 5}}
     assert checkpoint.upgrade_config({"env": serial})["env"] == serial  # not a native batch
-    shipped = load_checkpoint(SHIPPED)["config"]["env"]
-    assert shipped["batch_arg"] == "num_envs" and "num_envs" not in shipped["factory"]
+    for path in (SHIPPED_LAGGED, SHIPPED):
+        shipped = load_checkpoint(path)["config"]["env"]
+        assert shipped["batch_arg"] == "num_envs" and "num_envs" not in shipped["factory"]
 
 
 def test_full_disk_keeps_the_last_good_checkpoint_and_leaves_no_tmp(tmp_path, monkeypatch):

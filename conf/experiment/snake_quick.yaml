@@ -1,13 +1,13 @@
 # @package _global_
 # The README's main job: the paper's setting (experiment=snake_ppoc: PPOC with 128x128 MLPs, the
-# paper curriculum from level 0, Table II domain randomisation, stage 1 with K_f fixed at 1.0),
-# 8 snakes, cut to 163,840 frames (40 iterations, 5.2 min of training on 2 cores). Measured
-# 2026-12-15 (MuJoCo 4.0.1), seeds 0 / 1 / 2: curriculum level 2 / 4 / 4 of 7 at the end, last
-# physical episode 0.20 / 0.45 / 0.54 reward per step. Uniformly random actions stay at level 1 with 0.095
-# per step over 122,880 frames (python -m benchmarks.goal_env --baseline 122880
-# --curriculum paper --num-envs 8 --max-steps 1000). At 81,920 frames (this preset's length
-# until then) seed 0 was still at level 1 with 0.092 per step, no better than random: the
-# learning curve takes off between 100k and 130k frames.
+# paper curriculum from level 0, Table II domain randomisation, stage 1 with K_f fixed at 1.0) on
+# the default snake (paper_kf), 8 snakes, cut to 163,840 frames (40 iterations). Measured
+# 2026-12-15 (MuJoCo 4.0.1, torch 2.13 CPU, this project's AVX-512 machine), seeds 0-4:
+# curriculum level 2 / 2 / 2 / 2 / 3 of 7 at the end, last physical episode 0.27 / 0.36 / 0.28 /
+# 0.33 / 0.71 reward per step. Uniformly random actions over the same 163,840 frames stay at
+# level 1 with 0.150 per step (python -m benchmarks.goal_env --baseline 163840 --curriculum
+# paper --num-envs 8 --max-steps 1000). Seeds reproduce bit for bit on one machine, not across
+# CPUs (python -m benchmarks.reproducibility; README "Reproducibility").
 defaults:
   - snake_ppoc
   - _self_

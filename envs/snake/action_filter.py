@@ -29,7 +29,7 @@ state it lives within one physical episode and is not part of the checkpointed t
 ``task_state`` hook): a resumed collector restarts its envs from a reset (docs/training.md,
 "Checkpoints and resume"), which is exactly a fresh filter, so resume stays exact.
 
-Recommended (measured on docs/checkpoints/snake_ppoc.pt, envs/snake/README.md):
+Recommended (measured on docs/checkpoints/snake_ppoc_lagged.pt, envs/snake/README.md):
 ``{mode: lowpass, cutoff_hz: 0.1}``. Under a hold the policy turns the latch steps into its own
 square wave at 1 / (2 n dt), so the body wave follows the hold, not the CPG.
 """
