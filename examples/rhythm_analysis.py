@@ -164,7 +164,7 @@ def run_metrics(
 ) -> dict[str, Any]:
     """The measurements of one run (module docstring); ``f`` / ``psd`` entries are for plots."""
     fs = 1.0 / trace.dt
-    kf = trace.kf[:, 0]
+    kf = trace.kf_applied[:, 0]  # the K_f the CPG ran at (options, fixed K_f or an action)
     kf_mean = float(np.mean(kf))
     curvature = spectral(signals["curvature"], fs, nperseg)
     wave = curvature["psd"].sum(axis=1, keepdims=True)
