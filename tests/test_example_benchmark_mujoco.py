@@ -142,10 +142,11 @@ def test_no_job_starts_after_a_stop_signal(tmp_path, monkeypatch):
         bench.Job("Hopper-v5", algo, 0).train_job(tmp_path, 100, ())
         for algo in ("ppo", "ppoc", "dac")
     ]
+    before = signal.getsignal(signal.SIGINT)  # (SIG_IGN when pytest runs in a background job)
     with pytest.raises(SystemExit, match="re-issue the same command"):
         bench.run_queue(jobs, frames=100, workers=1)
     assert started == jobs[:1]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # the caller's handler is restored
 
 
 def test_quick_run_end_to_end(tmp_path):
