@@ -13,6 +13,7 @@ iteration with a checkpoint.
 
 from __future__ import annotations
 
+import argparse
 import shlex
 import signal
 import subprocess
@@ -32,6 +33,36 @@ from optionrl.train.loggers import read_csv_scalar
 RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
 MIN_JOB_MINUTES = 2.0  # a job is not started with less time left than this
+
+
+def study_parser(prog: str, doc: str, frames: int, seeds: Sequence[int]) -> argparse.ArgumentParser:
+    """The command line every study shares: ``run | report``, ``--root``, ``--out``,
+    ``--frames``, ``--seeds``, ``--jobs`` and ``--max-minutes`` (the module docstring ``doc``
+    is the help); parse with :func:`parse_study_args`."""
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description=doc.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(doc.splitlines()[1:]),
+    )
+    parser.add_argument("mode", choices=("run", "report"))
+    parser.add_argument("--root", type=Path, help="runs directory (--quick: a new tmp dir)")
+    parser.add_argument("--out", type=Path, help="report directory (default: --root)")
+    parser.add_argument("--frames", type=int, default=frames, help="frame budget per run")
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(seeds))
+    parser.add_argument("--jobs", type=int, default=2, help="jobs at once (2 cores: 2)")
+    parser.add_argument(
+        "--max-minutes", type=float, help="wall-clock bound of this invocation (all its jobs)"
+    )
+    return parser
+
+
+def parse_study_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """Parse ``argv`` with a :func:`study_parser`; ``--jobs`` must be >= 1."""
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    return args
 
 
 def bootstrap_ci(

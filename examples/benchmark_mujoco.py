@@ -35,7 +35,6 @@ without process start-up and env construction); frames/s is frames over that tim
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,9 +47,11 @@ from _runs import (
     TrainJob,
     bootstrap_ci,
     logged_progress,
+    parse_study_args,
     run_dir_override,
     run_queue,
     scalar_rows,
+    study_parser,
 )
 
 TASKS = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5")
@@ -277,21 +278,7 @@ class Job:
 
 
 def main(argv: list[str] | None = None) -> dict[str, dict[str, dict[str, Any]]]:
-    parser = argparse.ArgumentParser(
-        prog="benchmark_mujoco.py",
-        description=__doc__.splitlines()[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="\n".join(__doc__.splitlines()[1:]),
-    )
-    parser.add_argument("mode", choices=("run", "report"))
-    parser.add_argument("--root", type=Path, help="runs directory (--quick: a new tmp dir)")
-    parser.add_argument("--out", type=Path, help="report directory (default: --root)")
-    parser.add_argument("--frames", type=int, default=FRAMES, help="frame budget per run")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--jobs", type=int, default=2, help="jobs at once (2 cores: 2)")
-    parser.add_argument(
-        "--max-minutes", type=float, help="wall-clock bound of this invocation (all its jobs)"
-    )
+    parser = study_parser("benchmark_mujoco.py", __doc__, FRAMES, (0, 1, 2))
     parser.add_argument("--with-ioc", action="store_true", help="also run IOC")
     parser.add_argument(
         "--quick",
@@ -299,9 +286,7 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, dict[str, Any]]]:
         help=f"smoke test: {QUICK_TASKS[0]}, PPO and PPOC, 1 seed, {QUICK_FRAMES} frames "
         "(ignores --frames, --seeds, --with-ioc)",
     )
-    args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    args = parse_study_args(parser, argv)
     if args.quick:
         tasks, algos, seeds, frames, extra = (
             QUICK_TASKS,

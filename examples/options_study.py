@@ -38,7 +38,6 @@ and every seed's value; censored seeds are listed. The evaluation of each run is
 
 from __future__ import annotations
 
-import argparse
 import json
 import tempfile
 from collections.abc import Sequence
@@ -55,9 +54,11 @@ from _runs import (
     first_frame_at_least,
     logged_progress,
     mean_interval,
+    parse_study_args,
     run_dir_override,
     run_queue,
     scalar_rows,
+    study_parser,
 )
 from omegaconf import OmegaConf
 from rhythm_analysis import record, run_metrics
@@ -514,27 +515,13 @@ def report(root: Path, out: Path, budget: int, steps: int, rhythm_steps: int) ->
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(
-        prog="options_study.py",
-        description=__doc__.splitlines()[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="\n".join(__doc__.splitlines()[1:]),
-    )
-    parser.add_argument("mode", choices=("run", "report"))
-    parser.add_argument("--root", type=Path, help="runs directory (--quick: a new tmp dir)")
-    parser.add_argument("--out", type=Path, help="report directory (default: --root)")
+    parser = study_parser("options_study.py", __doc__, FRAMES, SEEDS)
     parser.add_argument("--methods", nargs="+", choices=list(METHODS), default=list(MAIN))
-    parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     parser.add_argument("--xi-sweep", action="store_true", help=f"also PPOC with xi in {XI_SWEEP}")
-    parser.add_argument("--frames", type=int, default=FRAMES, help="frame budget per run")
-    parser.add_argument("--jobs", type=int, default=2, help="jobs at once (2 cores: 2)")
-    parser.add_argument("--max-minutes", type=float, help="wall-clock bound of this invocation")
     parser.add_argument(
         "--quick", action="store_true", help="smoke test: PPOC, seed 0, 4096 frames, short eval"
     )
-    args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    args = parse_study_args(parser, argv)
     steps, rhythm_steps, extra = EVAL_STEPS, RHYTHM_STEPS, ()
     jobs = [(name, s) for s in args.seeds for name in args.methods]
     if args.xi_sweep:

@@ -12,11 +12,22 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
-@pytest.fixture(scope="module")
-def trajectory_script():
-    """``examples/trajectory.py`` imported as a module (with its ``_common`` helpers)."""
+def _example(name: str):
+    """``examples/<name>.py`` imported as a module (with its ``_common`` helpers)."""
     sys.path.insert(0, str(EXAMPLES))
     try:
-        yield importlib.import_module("trajectory")
+        yield importlib.import_module(name)
     finally:
         sys.path.remove(str(EXAMPLES))
+
+
+@pytest.fixture(scope="module")
+def trajectory_script():
+    """``examples/trajectory.py`` as a module."""
+    yield from _example("trajectory")
+
+
+@pytest.fixture(scope="module")
+def options_study_script():
+    """``examples/options_study.py`` as a module."""
+    yield from _example("options_study")

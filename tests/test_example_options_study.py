@@ -17,12 +17,8 @@ EXAMPLES = REPO / "examples"
 
 
 @pytest.fixture(scope="module")
-def study():
-    sys.path.insert(0, str(EXAMPLES))
-    try:
-        yield importlib.import_module("options_study")
-    finally:
-        sys.path.remove(str(EXAMPLES))
+def study(options_study_script):
+    return options_study_script
 
 
 def _write_scalar(run: Path, name: str, rows: list[tuple[int, float]]) -> None:
