@@ -49,6 +49,12 @@ class EvalConfig:
 
 
 @dataclass
+class InitConfig:
+    checkpoint: str | None = None  # start a fresh run from this run's weights (transfer)
+    fresh_task_state: bool = False  # true: not the source's normalisation / curriculum state
+
+
+@dataclass
 class LoggerConfig:
     backend: str = "csv"
     experiment_name: str = "optionrl"
@@ -94,6 +100,7 @@ class TrainConfig:
     stop_when: str | None = None
     run_dir: str = "outputs"
     resume: str | None = None
+    init: InitConfig = field(default_factory=InitConfig)
     progress_bar: bool = True
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)

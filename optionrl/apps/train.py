@@ -7,10 +7,14 @@ Examples::
     optionrl-train -m algo.lr=1e-4,3e-4 seed=0,1,2    # a sweep (multirun)
     optionrl-train resume=outputs/<date>/<time>/checkpoints/last.pt
     optionrl-train -m experiment=snake_ppoc seed=0,1,2 run_dir=runs/study resume=auto
+    optionrl-train experiment=mujoco_ppoc env.factory.env_name=HalfCheetah-v5 \
+        +env.factory.forward_reward_weight=-1 init.checkpoint=runs/forward/checkpoints/last.pt
 
 Everything the run writes, Hydra's own ``.hydra/`` and ``train.log`` included, goes under
 ``run_dir`` (in a sweep: ``run_dir/<the job's overrides>``). Resuming restores the saved config
-(:mod:`optionrl.apps.resume`); SIGTERM or Ctrl-C ends the run with a checkpoint.
+(:mod:`optionrl.apps.resume`); ``init.checkpoint`` starts a new run from another run's weights
+(:meth:`~optionrl.train.trainer.Trainer.warm_start`); SIGTERM or Ctrl-C ends the run with a
+checkpoint.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from optionrl.apps.resume import check_resume_config, checkpoint_to_resume, merg
 from optionrl.apps.schema import ConfigError, check_ranges, register_schemas
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.loggers import make_logger
-from optionrl.train.trainer import CHECKPOINT_SECTIONS, Trainer
+from optionrl.train.trainer import CHECKPOINT_SECTIONS, WARM_START_SECTIONS, Trainer
 
 CONFIG_MODULE = "optionrl.conf"
 register_schemas()
@@ -94,6 +98,11 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, fl
     state = load_checkpoint(resume_from, CHECKPOINT_SECTIONS) if resume_from else None
     if state is not None:
         cfg, overrides = reconcile_resume(cfg, overrides, state, resume_from)
+    init_from, source = None, OmegaConf.select(cfg, "init.checkpoint")
+    if source and state is None:
+        init_from = load_checkpoint(source, WARM_START_SECTIONS)
+    elif source:
+        log.info("resuming %s (the run started from the weights of %s)", resume_from, source)
     with open_dict(cfg):
         cfg.run_dir = str(run_dir)
     torch.set_num_threads(int(cfg.torch_threads))
@@ -118,6 +127,8 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, fl
     try:
         if state is not None:
             trainer.load_state_dict(state, source=resume_from)
+        elif init_from is not None:
+            trainer.warm_start(init_from, source, task_state=not cfg.init.fresh_task_state)
         return trainer.train()
     finally:
         experiment.close()

@@ -133,7 +133,8 @@ class WorkerCollector(Collector):
 
     def load_worker_state(self, state: Mapping[str, Any]) -> None:
         restore_task_state(self.env, state["task_state"])
-        set_rng_state(state["rng"])
+        if "rng" in state:  # (a warm start hands over task state only)
+            set_rng_state(state["rng"])
 
     def hook_metrics(self) -> dict[str, list[float]]:
         return hook_metrics(self.env)

@@ -60,6 +60,11 @@ def collect_task_state(env: EnvBase) -> dict[str, Any]:
     return {path: h() for path, obj in env_stack(env) if (h := hook(obj, "task_state"))}
 
 
+def task_state_owners(env: EnvBase) -> set[str]:
+    """The paths of the objects in the stack whose task state :func:`restore_task_state` loads."""
+    return {path for path, obj in env_stack(env) if hook(obj, "load_task_state")}
+
+
 def restore_task_state(env: EnvBase, state: dict[str, Any]) -> None:
     """Inverse of :func:`collect_task_state`; a mismatch of hook owners is a clear error."""
     owners = {path: h for path, obj in env_stack(env) if (h := hook(obj, "load_task_state"))}

@@ -45,11 +45,18 @@ from optionrl.train.collectors import (
 from optionrl.train.diagnostics import OptionHealth, episode_stats, option_stats
 from optionrl.train.loggers import log_scalars
 from optionrl.train.signals import GracefulStop
-from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
+from optionrl.train.task_hooks import (
+    collect_task_state,
+    restore_task_state,
+    task_metrics,
+    task_state_owners,
+)
 
 log = logging.getLogger(__name__)
 
 CHECKPOINT_SECTIONS = ("model", "optimizer", "schedule", "counters", "rng", "env_task_state")
+#: What :meth:`Trainer.warm_start` reads of another run's checkpoint.
+WARM_START_SECTIONS = ("model", "compat", "algorithm", "env_task_state")
 
 
 @dataclass
@@ -384,7 +391,8 @@ class Trainer:
             auto_register_policy_transforms=False,  # the apps add the option transforms
         )
         if self._pending is not None:
-            set_rng_state(self._pending["rng"])
+            if "rng" in self._pending:  # (a warm start keeps this run's own RNG streams)
+                set_rng_state(self._pending["rng"])
             restore_task_state(self.env, self._pending["env_task_state"])
             self._pending = None
         return collector
@@ -410,7 +418,8 @@ class Trainer:
             **options,
         )
         if self._pending is not None:
-            set_rng_state(self._pending["rng"])
+            if "rng" in self._pending:
+                set_rng_state(self._pending["rng"])
             try:
                 self._workers.load_worker_states(self._pending["collector_workers"])
             except BaseException:
@@ -476,19 +485,60 @@ class Trainer:
         """Resume from a checkpoint file written by :meth:`save`."""
         self.load_state_dict(load_checkpoint(path, CHECKPOINT_SECTIONS), source=path)
 
-    def load_state_dict(self, state: dict[str, Any], source: str | Path = "<state>") -> None:
-        """Resume from a loaded checkpoint; clear errors (naming ``source``) if it does not fit."""
-        path = source
+    def _check_fits(self, state: dict[str, Any], source: str | Path, use: str) -> None:
+        """Refuse (naming ``source``) a checkpoint of another algorithm or other env shapes;
+        ``use`` is what the user tried (``resume``, ``start from it``)."""
         if state.get("algorithm") != self.algorithm.name:
             raise CheckpointError(
-                f"checkpoint {path} was written by algorithm {state.get('algorithm')!r}, this run "
-                f"uses {self.algorithm.name!r}; resume with the same algo config"
+                f"checkpoint {source} was written by algorithm {state.get('algorithm')!r}, this "
+                f"run uses {self.algorithm.name!r}; {use} with the same algo config"
             )
         if state.get("compat") and self.compat and state["compat"] != self.compat:
             raise CheckpointError(
-                f"checkpoint {path} was trained on {state['compat']} but this run has "
-                f"{self.compat}; resume with the same env config"
+                f"checkpoint {source} was trained on {state['compat']} but this run has "
+                f"{self.compat}; {use} with the same env shapes and option count"
             )
+
+    def warm_start(
+        self, state: dict[str, Any], source: str | Path = "<state>", task_state: bool = True
+    ) -> None:
+        """Start this fresh run from another run's learned weights (``init.checkpoint``: a task
+        change, fine-tuning): its model (policy, critic, option heads) and, if ``task_state``,
+        its env task state (running normalisation statistics, a curriculum's level). Nothing
+        else: the run keeps its own fresh Adam state, frame counters, RNG streams and first
+        stage, so it counts its frames from 0 after the change. Clear errors (naming
+        ``source``) if the checkpoint does not fit, before any training."""
+        if self.frames:
+            raise RuntimeError(f"warm_start needs a fresh run, this one is at {self.frames} frames")
+        self._check_fits(state, source, "start from it")
+        try:
+            self.algorithm.model.load_state_dict(state["model"])
+        except (RuntimeError, KeyError) as err:
+            raise CheckpointError(
+                f"checkpoint {source}: its weights do not fit this run's networks ({err}); start "
+                "from a checkpoint with the same algo.hidden and option settings"
+            ) from err
+        if task_state:
+            saved = state["env_task_state"]
+            owners = task_state_owners(self.env)
+            if set(saved) != owners:
+                raise CheckpointError(
+                    f"checkpoint {source} holds the env task state of {sorted(saved)} but this "
+                    f"run's env has task hooks at {sorted(owners)}; start from a run of the same "
+                    "env stack, or set init.fresh_task_state=true"
+                )
+            if self.settings.collector_backend in WORKER_BACKENDS:
+                every = [{"task_state": saved}] * self.settings.collector_workers
+                self._pending = {"collector_workers": every}
+            else:
+                self._pending = {"env_task_state": saved}
+        self._apply_stage()
+        log.info("started from the weights of %s", source)
+
+    def load_state_dict(self, state: dict[str, Any], source: str | Path = "<state>") -> None:
+        """Resume from a loaded checkpoint; clear errors (naming ``source``) if it does not fit."""
+        path = source
+        self._check_fits(state, path, "resume")
         try:
             self.algorithm.model.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
