@@ -5,7 +5,8 @@ scalar logs those runs leave, and the bootstrap interval over seeds.
 A :class:`TrainJob` is one run directory and the overrides of its ``optionrl-train`` command,
 which always carry ``resume=auto`` so that re-issuing a study continues its unfinished runs.
 :func:`run_queue` starts at most ``workers`` jobs at once, skips the runs whose logs already
-reached the frame budget, bounds the whole invocation by ``max_minutes`` (a job starting later
+reached their frame budget, starts a job only once the runs it waits for are complete (a
+transfer run after its source), bounds the whole invocation by ``max_minutes`` (a job starting later
 gets what is left, and none starts with less than :data:`MIN_JOB_MINUTES`), and on SIGINT /
 SIGTERM starts nothing more and waits for the running jobs, which stop after their current
 iteration with a checkpoint.
@@ -21,7 +22,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -125,16 +126,27 @@ def first_frame_at_least(rows: np.ndarray, value: float) -> int | None:
 
 @dataclass(frozen=True)
 class TrainJob:
-    """One resumable training run: its directory and its ``optionrl-train`` overrides (which
-    name that directory and carry ``resume=auto``)."""
+    """One resumable training run: its directory, its ``optionrl-train`` overrides (which name
+    that directory and carry ``resume=auto``), its frame budget, and the runs that must reach
+    theirs before it may start (``after``: e.g. the source of a transfer run)."""
 
     run_dir: Path
     overrides: tuple[str, ...]
+    frames: int
+    after: tuple[TrainJob, ...] = ()
 
     def command(self, max_minutes: float | None) -> list[str]:
         """The overrides, bounded by ``max_minutes`` of wall clock if given."""
         budget = [] if max_minutes is None else [f"max_minutes={max_minutes:.1f}"]
         return [*self.overrides, *budget]
+
+    def complete(self) -> bool:
+        """Whether the run's logs reached its frame budget."""
+        return logged_progress(self.run_dir)[0] >= self.frames
+
+    def ready(self) -> bool:
+        """Whether every run it waits for is complete."""
+        return all(job.complete() for job in self.after)
 
 
 def run_dir_override(run_dir: Path) -> str:
@@ -155,50 +167,61 @@ def launch(job: TrainJob, overrides: list[str], log_name: str) -> int:
 
 def run_queue(
     jobs: Sequence[TrainJob],
-    frames: int,
     workers: int,
     max_minutes: float | None = None,
     log_name: str = "job.log",
 ) -> list[TrainJob]:
-    """Launch, in order and ``workers`` at a time, the jobs whose logs have not reached
-    ``frames``; return the failed ones (see the module docstring for the time bound and the
-    stop signals). Raises SystemExit after a stop signal, saying how to continue."""
-    todo = [j for j in jobs if logged_progress(j.run_dir)[0] < frames]
+    """Launch, ``workers`` at a time, the jobs whose logs have not reached their frame budget,
+    each as soon as a slot is free and the runs it waits for are complete (the first such job in
+    ``jobs`` order); return the failed ones. A job left waiting on a run that did not complete
+    (failed, or cut short by the time bound) is not started and is named. See the module
+    docstring for the time bound and the stop signals; raises SystemExit after a stop signal,
+    saying how to continue."""
+    pending = [j for j in jobs if not j.complete()]
     for job in jobs:
-        if job not in todo:
-            print(f"skip {job.run_dir}: reached {frames} frames")
+        if job not in pending:
+            print(f"skip {job.run_dir}: reached {job.frames} frames")
+    total = len(pending)
     stopping = threading.Event()
     deadline = None if max_minutes is None else time.monotonic() + 60 * max_minutes
 
     def stop(signum: int, frame: Any) -> None:
         stopping.set()
 
+    def minutes_left() -> float | None:
+        return None if deadline is None else (deadline - time.monotonic()) / 60
+
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-    def one(job: TrainJob) -> tuple[TrainJob, int | None]:
-        left = None if deadline is None else (deadline - time.monotonic()) / 60
-        if stopping.is_set() or (left is not None and left < MIN_JOB_MINUTES):
-            return job, None  # not started
-        return job, launch(job, job.command(left), log_name)
-
-    failed, skipped = [], 0
+    failed: list[TrainJob] = []
+    running: dict[Future[int], TrainJob] = {}
+    finished = 0
     try:
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(one, job) for job in todo]
-            for n, future in enumerate(as_completed(futures), start=1):
-                job, code = future.result()
-                if code is None:
-                    skipped += 1
-                    continue
-                done, minutes = logged_progress(job.run_dir)
-                speed = done / (60 * minutes) if minutes > 0 else float("nan")
-                print(
-                    f"[{n}/{len(todo)}] {job.run_dir}: exit {code}, {done} frames, "
-                    f"{minutes:.1f} min, {speed:.0f} frames/s",
-                    flush=True,
-                )
-                if code != 0:
-                    failed.append(job)
+            while pending or running:
+                left = minutes_left()
+                while len(running) < workers and not stopping.is_set():
+                    if left is not None and left < MIN_JOB_MINUTES:
+                        break
+                    job = next((j for j in pending if j.ready()), None)
+                    if job is None:
+                        break
+                    pending.remove(job)
+                    running[pool.submit(launch, job, job.command(left), log_name)] = job
+                if not running:
+                    break
+                done, _ = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
+                for future in done:
+                    job, code = running.pop(future), future.result()
+                    finished += 1
+                    frames, minutes = logged_progress(job.run_dir)
+                    speed = frames / (60 * minutes) if minutes > 0 else float("nan")
+                    print(
+                        f"[{finished}/{total}] {job.run_dir}: exit {code}, {frames} frames, "
+                        f"{minutes:.1f} min, {speed:.0f} frames/s",
+                        flush=True,
+                    )
+                    if code != 0:
+                        failed.append(job)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -207,6 +230,10 @@ def run_queue(
             "interrupted: the running jobs stopped after their current iteration with a "
             "checkpoint; re-issue the same command to continue"
         )
-    if skipped:
-        print(f"{skipped} jobs not started: the time bound ran out; re-issue to continue")
+    waiting = [j for j in pending if not j.ready()]
+    if len(pending) > len(waiting):
+        print(f"{len(pending) - len(waiting)} jobs not started: the time bound ran out; re-issue")
+    for job in waiting:
+        needs = ", ".join(str(j.run_dir) for j in job.after if not j.complete())
+        print(f"not started {job.run_dir}: it waits for {needs} to reach its frame budget")
     return failed

@@ -8,6 +8,14 @@ directory ``--root/<task>/<algo>/seed=<s>``, so re-issuing the same command cont
 unfinished runs (a run whose logs reached ``--frames`` is skipped) and ``--max-minutes`` bounds
 the whole invocation (``examples/_runs.py``). It ends with ``report``.
 
+Then the transfer experiment (:data:`TRANSFERS`; ``--no-transfer`` skips it): once a seed's
+HalfCheetah-v5 run of PPO, PPOC or DAC has its ``--frames``, the task changes to running
+backward (the reward's forward weight becomes -1, ``+env.factory.forward_reward_weight=-1.0``)
+and the run goes on for ``--transfer-frames`` (default 500k) as a new run started from its last
+checkpoint (``init.checkpoint``: the learned weights, options included, and the observation and
+reward statistics; a fresh optimiser), in ``--root/HalfCheetahBackward-v5/<algo>/seed=<s>``,
+reported as a task of its own over its frames after the change.
+
 ``report`` reads every ``--root/<task>/<algo>/seed=<s>`` run and writes into ``--out`` (default
 ``--root``):
 
@@ -30,7 +38,8 @@ without process start-up and env construction); frames/s is frames over that tim
 
     python examples/benchmark_mujoco.py run --root runs/mujoco --max-minutes 120
     python examples/benchmark_mujoco.py report --root runs/mujoco
-    python examples/benchmark_mujoco.py run --quick   # Hopper-v5, PPO and PPOC, 4096 frames
+    python examples/benchmark_mujoco.py run --quick   # Hopper-v5, PPO and PPOC, 4096 frames,
+                                                      # then 2048 frames backward
 """
 
 from __future__ import annotations
@@ -62,11 +71,36 @@ COLORS = {algo: f"C{i}" for i, algo in enumerate(WITH_IOC)}  # one colour per al
 FRAMES = 1_000_000
 FINAL_FRACTION = 0.1  # the final return averages the last 10% of a seed's frames
 WINDOWS = 50  # frame windows of the learning curves
+BACKWARD = ("+env.factory.forward_reward_weight=-1.0",)  # v5 locomotion: reward -x velocity
+
+
+@dataclass(frozen=True)
+class Transfer:
+    """A change of task: the runs of ``source`` go on from their last checkpoint
+    (``init.checkpoint``: weights and normalisation statistics, a fresh optimiser) on the
+    source env with ``overrides``, reported as the task ``name``."""
+
+    name: str
+    source: str
+    overrides: tuple[str, ...]
+    algos: tuple[str, ...]
+
+
+#: The DAC paper's Cheetah (Run -> Backward) pair (Zhang & Whiteson 2019, Sec. 4.2; there on the
+#: DeepMind Control Suite cheetah), here on Gymnasium's HalfCheetah-v5: rewarded for running
+#: backward after FRAMES of running forward.
+TRANSFERS = (
+    Transfer("HalfCheetahBackward-v5", "HalfCheetah-v5", BACKWARD, ("ppo", "ppoc", "dac")),
+)
+TRANSFER_FRAMES = 500_000
 # --quick: a smoke test of the whole path (a few minutes of CPU in total)
 QUICK_TASKS = ("Hopper-v5",)
 QUICK_ALGOS = ("ppo", "ppoc")
 QUICK_SEEDS = (0,)
 QUICK_FRAMES = 4096
+QUICK_TRANSFERS = (Transfer("HopperBackward-v5", "Hopper-v5", BACKWARD, QUICK_ALGOS),)
+QUICK_TRANSFER_FRAMES = 2048
+TRANSFER_NAMES = {t.name for t in (*TRANSFERS, *QUICK_TRANSFERS)}
 QUICK_OVERRIDES = ("collector.frames_per_batch=2048", "eval.episodes=1", "eval.max_steps=100")
 
 
@@ -178,13 +212,16 @@ def mean_band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return mean, low, high
 
 
-def plot_curves(found: dict[str, dict[str, list[Run]]], budget: int, path: Path) -> None:
+def plot_curves(
+    found: dict[str, dict[str, list[Run]]], budgets: dict[str, int], path: Path
+) -> None:
     """One panel per task: mean training return over complete seeds with its 95% band per
-    algorithm; incomplete runs dotted."""
-    edges = np.linspace(0, budget, WINDOWS + 1)
-    centres = (edges[:-1] + edges[1:]) / 2
+    algorithm; incomplete runs dotted. ``budgets``: each task's frame budget."""
     fig, axes = plt.subplots(1, len(found), figsize=(5 * len(found), 4), squeeze=False)
     for ax, (task, algos) in zip(axes[0], found.items(), strict=True):
+        budget = budgets[task]
+        edges = np.linspace(0, budget, WINDOWS + 1)
+        centres = (edges[:-1] + edges[1:]) / 2
         for algo, runs in algos.items():
             color, label = COLORS.get(algo, "k"), LABELS.get(algo, algo)
             done = [r for r in runs if r.complete(budget)]
@@ -200,7 +237,7 @@ def plot_curves(found: dict[str, dict[str, list[Run]]], budget: int, path: Path)
                 name = f"{label}: {len(short)} incomplete" if j == 0 else None
                 ax.plot(centres[ok], curve[ok], ".:", color=color, label=name)
         ax.set_title(task)
-        ax.set_xlabel("frames")
+        ax.set_xlabel("frames after the task change" if task in TRANSFER_NAMES else "frames")
         ax.set_xlim(0, budget)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -231,17 +268,21 @@ def table(metrics: dict[str, dict[str, dict[str, Any]]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def report(root: Path, out: Path, budget: int) -> dict[str, dict[str, dict[str, Any]]]:
+def report(
+    root: Path, out: Path, budget: int, budgets: dict[str, int] | None = None
+) -> dict[str, dict[str, dict[str, Any]]]:
     """Read the runs under ``root``; write ``learning_curves.png``, ``metrics.json`` and
-    ``table.md`` into ``out`` (the module docstring says what they hold)."""
+    ``table.md`` into ``out`` (the module docstring says what they hold). Runs are judged by
+    ``budget`` frames, those of a task in ``budgets`` (a transfer) by its own."""
     found = collect(root)
     if not found:
         raise SystemExit(f"no runs under {root} (expected {root}/<task>/<algo>/seed=<s>)")
+    budgets = {task: (budgets or {}).get(task, budget) for task in found}
     metrics = {
-        task: {algo: summarize(runs, budget) for algo, runs in algos.items()}
+        task: {algo: summarize(runs, budgets[task]) for algo, runs in algos.items()}
         for task, algos in found.items()
     }
-    plot_curves(found, budget, out / "learning_curves.png")
+    plot_curves(found, budgets, out / "learning_curves.png")
     write_metrics(out / "metrics.json", metrics)
     text = table(metrics)
     (out / "table.md").write_text(text)
@@ -251,69 +292,116 @@ def report(root: Path, out: Path, budget: int) -> dict[str, dict[str, dict[str, 
 
 @dataclass(frozen=True)
 class Job:
-    """One training run of the benchmark."""
+    """One training run of the benchmark: ``task`` for ``frames`` from scratch, or, with
+    ``transfer``, the continuation of its source run (``transfer.source``, same algo and seed)
+    on the changed task."""
 
     task: str
     algo: str
     seed: int
+    frames: int
+    transfer: Transfer | None = None
 
     def run_dir(self, root: Path) -> Path:
         """``root/<task>/<algo>/seed=<s>``: fixed, so a re-issued command finds the run."""
         return root / self.task / self.algo / f"seed={self.seed}"
 
-    def train_job(self, root: Path, frames: int, extra: tuple[str, ...]) -> TrainJob:
-        """The resumable ``optionrl-train`` run of this job."""
+    def train_job(
+        self, root: Path, extra: tuple[str, ...], source: TrainJob | None = None
+    ) -> TrainJob:
+        """The resumable ``optionrl-train`` run of this job (a transfer: started from
+        ``source``'s last checkpoint once ``source`` is complete)."""
         run_dir = self.run_dir(root)
+        env_name, changed = self.task, ()
+        if self.transfer is not None:
+            if source is None:
+                raise ValueError(f"the transfer job {run_dir} needs its source run")
+            env_name = self.transfer.source
+            checkpoint = source.run_dir / "checkpoints" / "last.pt"
+            changed = (*self.transfer.overrides, f"init.checkpoint='{checkpoint}'")
         overrides = (
             f"experiment=mujoco_{self.algo}",
-            f"env.factory.env_name={self.task}",
+            f"env.factory.env_name={env_name}",
+            *changed,
             f"seed={self.seed}",
-            f"total_frames={frames}",
+            f"total_frames={self.frames}",
             run_dir_override(run_dir),
             "resume=auto",
             "progress_bar=false",
             *extra,
         )
-        return TrainJob(run_dir, overrides)
+        return TrainJob(run_dir, overrides, self.frames, () if source is None else (source,))
+
+
+def benchmark_jobs(
+    root: Path,
+    tasks: tuple[str, ...],
+    algos: tuple[str, ...],
+    seeds: tuple[int, ...],
+    frames: int,
+    transfers: tuple[Transfer, ...],
+    transfer_frames: int,
+    extra: tuple[str, ...] = (),
+) -> list[TrainJob]:
+    """Every run, seed-major (each (task, algo) gets its first seed before any gets a second),
+    each seed's transfer runs right after the runs they continue."""
+    queue: list[TrainJob] = []
+    for seed in seeds:
+        sources = {}
+        for task in tasks:
+            for algo in algos:
+                sources[task, algo] = Job(task, algo, seed, frames).train_job(root, extra)
+                queue.append(sources[task, algo])
+        for transfer in transfers:
+            for algo in transfer.algos:
+                if (transfer.source, algo) in sources:
+                    job = Job(transfer.name, algo, seed, transfer_frames, transfer)
+                    queue.append(job.train_job(root, extra, sources[transfer.source, algo]))
+    return queue
 
 
 def main(argv: list[str] | None = None) -> dict[str, dict[str, dict[str, Any]]]:
     parser = study_parser("benchmark_mujoco.py", __doc__, FRAMES, (0, 1, 2))
     parser.add_argument("--with-ioc", action="store_true", help="also run IOC")
     parser.add_argument(
+        "--transfer-frames",
+        type=int,
+        default=TRANSFER_FRAMES,
+        help="frame budget of each transfer run after the task change",
+    )
+    parser.add_argument("--no-transfer", action="store_true", help="skip the transfer runs")
+    parser.add_argument(
         "--quick",
         action="store_true",
-        help=f"smoke test: {QUICK_TASKS[0]}, PPO and PPOC, 1 seed, {QUICK_FRAMES} frames "
-        "(ignores --frames, --seeds, --with-ioc)",
+        help=f"smoke test: {QUICK_TASKS[0]}, PPO and PPOC, 1 seed, {QUICK_FRAMES} frames, then "
+        f"{QUICK_TRANSFER_FRAMES} backward (ignores --frames, --seeds, --with-ioc, "
+        "--transfer-frames)",
     )
     args = parse_study_args(parser, argv)
     if args.quick:
-        tasks, algos, seeds, frames, extra = (
-            QUICK_TASKS,
-            QUICK_ALGOS,
-            QUICK_SEEDS,
-            QUICK_FRAMES,
-            QUICK_OVERRIDES,
-        )
+        tasks, algos, seeds, frames = QUICK_TASKS, QUICK_ALGOS, QUICK_SEEDS, QUICK_FRAMES
+        transfers, transfer_frames, extra = QUICK_TRANSFERS, QUICK_TRANSFER_FRAMES, QUICK_OVERRIDES
         root = args.root or Path(tempfile.mkdtemp(prefix="benchmark_mujoco_"))
     else:
-        tasks, algos, seeds, frames, extra = (
+        tasks, algos, seeds, frames = (
             TASKS,
             WITH_IOC if args.with_ioc else ALGOS,
-            tuple(args.seeds),
+            args.seeds,
             args.frames,
-            (),
         )
+        transfers, transfer_frames, extra = TRANSFERS, args.transfer_frames, ()
         root = args.root or Path("outputs") / "benchmark_mujoco"
     out = args.out or root
     failed: list[TrainJob] = []
     if args.mode == "run":
-        # seed-major order: every (task, algo) gets its first seed before any gets a second
-        jobs = [Job(t, a, s) for s in seeds for t in tasks for a in algos]
-        print(f"{len(jobs)} jobs under {root}, {args.jobs} at a time")
-        queue = [job.train_job(root, frames, extra) for job in jobs]
-        failed = run_queue(queue, frames, args.jobs, args.max_minutes, "benchmark_job.log")
-    metrics = report(root, out, frames)
+        changes = () if args.no_transfer else transfers
+        queue = benchmark_jobs(
+            root, tasks, algos, tuple(seeds), frames, changes, transfer_frames, extra
+        )
+        print(f"{len(queue)} jobs under {root}, {args.jobs} at a time")
+        failed = run_queue(queue, args.jobs, args.max_minutes, "benchmark_job.log")
+    budgets = {t.name: transfer_frames for t in transfers}
+    metrics = report(root, out, frames, budgets)
     print(f"wrote {out / 'learning_curves.png'}, {out / 'metrics.json'}, {out / 'table.md'}")
     if failed:
         names = ", ".join(str(j.run_dir) for j in failed)

@@ -139,7 +139,7 @@ def train_job(root: Path, name: str, seed: int, frames: int, extra: Sequence[str
         "progress_bar=false",
         *extra,
     )
-    return TrainJob(run_dir, overrides)
+    return TrainJob(run_dir, overrides, frames)
 
 
 # ----------------------------------------------------------------------------- per run, from logs
@@ -536,7 +536,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.mode == "run":
         queue = [train_job(root, name, s, frames, extra) for name, s in jobs]
         print(f"{len(queue)} jobs under {root}, {args.jobs} at a time")
-        failed = run_queue(queue, frames, args.jobs, args.max_minutes, "study_job.log")
+        failed = run_queue(queue, args.jobs, args.max_minutes, "study_job.log")
     metrics = report(root, out, frames, steps, rhythm_steps)
     print(f"wrote {out / 'options_study.png'}, {out / 'metrics.json'}, {out / 'table.md'}")
     if failed:

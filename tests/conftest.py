@@ -31,3 +31,9 @@ def trajectory_script():
 def options_study_script():
     """``examples/options_study.py`` as a module."""
     yield from _example("options_study")
+
+
+@pytest.fixture(scope="module")
+def runs_module():
+    """``examples/_runs.py`` (the studies' job queue) as a module."""
+    yield from _example("_runs")

@@ -13,8 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from optionrl.apps.train import compose_config
+from optionrl.train.checkpoint import load_checkpoint
+
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "benchmark_mujoco.py"
+ALGOS = ("ppo", "ppoc", "dac")
 
 
 def load_example():
@@ -67,6 +71,9 @@ def test_report_on_synthetic_logs(tmp_path):
     _write_run(ppo / "seed=2", [(500, 1.0)], [(400, 3.0), (450, 5.0), (500, 7.0)])
     _write_run(root / "Hopper-v5" / "ppoc" / "seed=0", [(1000, 4.0)], [(1000, 12.0)])
     _write_run(root / "Walker2d-v5" / "ppo" / "seed=0", [(600, 1.0)], [(600, 1.0)])
+    # a transfer run is judged by --transfer-frames after the change: 300 of 300 is complete
+    transfer = root / "HalfCheetahBackward-v5" / "ppo" / "seed=0"
+    _write_run(transfer, [(150, 1.0), (300, 2.0)], [(150, -5.0), (300, 9.0)])
     out = tmp_path / "report"
     subprocess.run(
         [
@@ -79,13 +86,17 @@ def test_report_on_synthetic_logs(tmp_path):
             str(out),
             "--frames",
             "1000",
+            "--transfer-frames",
+            "300",
         ],
         cwd=REPO,
         check=True,
         capture_output=True,
     )
     metrics = json.loads((out / "metrics.json").read_text())
-    assert list(metrics) == ["Hopper-v5", "Walker2d-v5"]
+    assert list(metrics) == ["Hopper-v5", "Walker2d-v5", "HalfCheetahBackward-v5"]
+    back = metrics["HalfCheetahBackward-v5"]["ppo"]
+    assert back["frames"] == 300 and back["complete"] is True and back["per_seed"] == [9.0]
     assert list(metrics["Hopper-v5"]) == ["ppo", "ppoc"]
     m = metrics["Hopper-v5"]["ppo"]
     assert m["seeds"] == 2 and m["frames"] == 1000 and m["complete"] is False
@@ -125,6 +136,69 @@ def test_report_refuses_logs_of_two_attempts(tmp_path):
         load_example().main(["report", "--root", str(tmp_path), "--frames", "1000"])
 
 
+def test_each_transfer_run_continues_its_source_after_it(tmp_path):
+    """Seed-major jobs; the backward run of (algo, seed) waits for that forward run and starts
+    from its last checkpoint on the same env with the reward reversed."""
+    bench = load_example()
+    (transfer,) = bench.TRANSFERS
+    queue = bench.benchmark_jobs(
+        tmp_path,
+        ("HalfCheetah-v5", "Hopper-v5"),
+        ("ppo", "ppoc", "moc"),
+        (0, 1),
+        1000,
+        bench.TRANSFERS,
+        500,
+    )
+    names = [(j.run_dir.parent.parent.name, j.run_dir.parent.name, j.run_dir.name) for j in queue]
+    forward = [(t, a) for t in ("HalfCheetah-v5", "Hopper-v5") for a in ("ppo", "ppoc", "moc")]
+    backward = [(transfer.name, a) for a in ("ppo", "ppoc")]  # (MOC has no transfer run)
+    assert names == [(*n, f"seed={s}") for s in (0, 1) for n in [*forward, *backward]]
+    job = queue[6]  # HalfCheetahBackward-v5, ppo, seed 0
+    (source,) = job.after
+    assert source is queue[0] and job.frames == 500 and source.frames == 1000
+    cfg = compose_config([o for o in job.overrides if not o.startswith("resume")])
+    assert cfg.env.factory.env_name == "HalfCheetah-v5"
+    assert cfg.env.factory.forward_reward_weight == -1.0
+    assert cfg.init.checkpoint == str(source.run_dir / "checkpoints" / "last.pt")
+    assert cfg.total_frames == 500 and cfg.seed == 0
+
+
+def test_the_queue_starts_a_job_once_the_runs_it_waits_for_are_complete(
+    tmp_path, monkeypatch, runs_module
+):
+    """Two slots, a source and its dependent: the dependent starts only after the source
+    finished (never beside it); a dependent of a failed source is not started, and named."""
+    runs = runs_module
+    events = []
+
+    def fake_launch(job, overrides, log_name):
+        events.append(("start", job.run_dir.name))
+        time.sleep(0.2)
+        if job.run_dir.name != "broken":
+            _write_scalar(job.run_dir, "wall_time_min", [(job.frames, 1.0)])
+        events.append(("end", job.run_dir.name))
+        return 0 if job.run_dir.name != "broken" else 1
+
+    monkeypatch.setattr(runs, "launch", fake_launch)
+    source = runs.TrainJob(tmp_path / "source", ("a",), 100)
+    broken = runs.TrainJob(tmp_path / "broken", ("b",), 100)
+    jobs = [
+        runs.TrainJob(tmp_path / "after_source", ("c",), 50, (source,)),
+        runs.TrainJob(tmp_path / "after_broken", ("d",), 50, (broken,)),
+        source,
+        broken,
+    ]
+    failed = runs.run_queue(jobs, workers=2)
+    assert failed == [broken]
+    assert events.index(("start", "after_source")) > events.index(("end", "source"))
+    assert ("start", "after_broken") not in events
+    # re-issued: the finished runs are skipped, the waiting one is still not startable
+    events.clear()
+    assert runs.run_queue(jobs, workers=2) == [broken]
+    assert ("start", "source") not in events and ("start", "after_source") not in events
+
+
 @pytest.mark.slow
 def test_no_job_starts_after_a_stop_signal(tmp_path, monkeypatch):
     """A Ctrl-C while the first job runs: that job is waited for, the queued ones never start."""
@@ -138,32 +212,39 @@ def test_no_job_starts_after_a_stop_signal(tmp_path, monkeypatch):
         return 130  # the job's own graceful stop
 
     monkeypatch.setattr(sys.modules["_runs"], "launch", fake_launch)
-    jobs = [
-        bench.Job("Hopper-v5", algo, 0).train_job(tmp_path, 100, ())
-        for algo in ("ppo", "ppoc", "dac")
-    ]
+    jobs = [bench.Job("Hopper-v5", algo, 0, 100).train_job(tmp_path, ()) for algo in ALGOS]
     before = signal.getsignal(signal.SIGINT)  # (SIG_IGN when pytest runs in a background job)
     with pytest.raises(SystemExit, match="re-issue the same command"):
-        bench.run_queue(jobs, frames=100, workers=1)
+        bench.run_queue(jobs, workers=1)
     assert started == jobs[:1]
     assert signal.getsignal(signal.SIGINT) is before  # the caller's handler is restored
 
 
+@pytest.mark.slow
 def test_quick_run_end_to_end(tmp_path):
-    """Two real 4096-frame Hopper-v5 jobs (PPO, PPOC) side by side, then the report; re-issuing
-    the command skips the finished runs."""
+    """Two real 4096-frame Hopper-v5 jobs (PPO, PPOC) side by side, each then continued for
+    2048 frames rewarded backward, then the report; re-issuing the command skips every run."""
     command = [sys.executable, "examples/benchmark_mujoco.py", "run", "--quick"]
     start = time.perf_counter()
     subprocess.run([*command, "--root", str(tmp_path)], cwd=REPO, check=True, capture_output=True)
     print(f"quick run: {time.perf_counter() - start:.0f} s")
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert list(metrics) == ["Hopper-v5"] and list(metrics["Hopper-v5"]) == ["ppo", "ppoc"]
-    for algo, m in metrics["Hopper-v5"].items():
-        assert m["complete"] is True and m["seeds"] == 1 and m["frames"] == 4096, algo
-        assert np.isfinite(m["final_return_mean"]) and m["frames_per_s"][0] > 0
-        assert (tmp_path / "Hopper-v5" / algo / "seed=0" / "checkpoints" / "last.pt").is_file()
+    assert list(metrics) == ["Hopper-v5", "HopperBackward-v5"]
+    for task, frames in (("Hopper-v5", 4096), ("HopperBackward-v5", 2048)):
+        assert list(metrics[task]) == ["ppo", "ppoc"]
+        for algo, m in metrics[task].items():
+            assert m["complete"] is True and m["seeds"] == 1 and m["frames"] == frames, algo
+            assert np.isfinite(m["final_return_mean"]) and m["frames_per_s"][0] > 0
+            assert (tmp_path / task / algo / "seed=0" / "checkpoints" / "last.pt").is_file()
+    backward = load_checkpoint(
+        tmp_path / "HopperBackward-v5" / "ppo" / "seed=0" / "checkpoints" / "last.pt"
+    )
+    source = tmp_path / "Hopper-v5" / "ppo" / "seed=0" / "checkpoints" / "last.pt"
+    assert backward["config"]["init"]["checkpoint"] == str(source)
+    assert backward["config"]["env"]["factory"]["forward_reward_weight"] == -1.0
+    assert backward["counters"]["frames"] == 2048
     assert (tmp_path / "learning_curves.png").stat().st_size > 10_000
     again = subprocess.run(
         [*command, "--root", str(tmp_path)], cwd=REPO, check=True, capture_output=True, text=True
     )
-    assert again.stdout.count("skip ") == 2
+    assert again.stdout.count("skip ") == 4

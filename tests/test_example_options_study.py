@@ -1,7 +1,6 @@
 """examples/options_study.py and its job queue (examples/_runs.py): what is read off the logs,
 the statistics of the evaluation, the composed configs of every method, the queue's bounds."""
 
-import importlib
 import json
 import subprocess
 import sys
@@ -180,23 +179,19 @@ def test_every_method_composes_on_the_recalibrated_snake(study, name):
         assert cfg.algo.loss.termination_margin == 0.01
 
 
-def test_the_queue_starts_nothing_once_its_time_is_up(monkeypatch, tmp_path):
-    sys.path.insert(0, str(EXAMPLES))
-    try:
-        runs = importlib.import_module("_runs")
-    finally:
-        sys.path.remove(str(EXAMPLES))
+def test_the_queue_starts_nothing_once_its_time_is_up(monkeypatch, tmp_path, runs_module):
+    runs = runs_module
     started = []
     monkeypatch.setattr(runs, "launch", lambda job, overrides, log: started.append(overrides) or 0)
     done = tmp_path / "done"
     _write_scalar(done, "wall_time_min", [(100, 1.0)])
-    jobs = [runs.TrainJob(done, ("a",)), runs.TrainJob(tmp_path / "new", ("b",))]
-    assert runs.run_queue(jobs, frames=100, workers=1, max_minutes=60) == []
+    jobs = [runs.TrainJob(done, ("a",), 100), runs.TrainJob(tmp_path / "new", ("b",), 100)]
+    assert runs.run_queue(jobs, workers=1, max_minutes=60) == []
     # the finished run is skipped; the other gets the time that is left as its max_minutes
     assert len(started) == 1 and started[0][0] == "b"
     assert started[0][1].startswith("max_minutes=") and 59 < float(started[0][1][12:]) <= 60
     started.clear()
-    runs.run_queue(jobs, frames=100, workers=1, max_minutes=runs.MIN_JOB_MINUTES / 2)
+    runs.run_queue(jobs, workers=1, max_minutes=runs.MIN_JOB_MINUTES / 2)
     assert started == []
 
 
