@@ -12,6 +12,9 @@ if ! .venv/bin/python -c "import torch" 2>/dev/null; then
     .venv/bin/python -m pip install -q "torch==2.13.0"
 fi
 .venv/bin/python -m pip install -q -e ".[dev,loggers,examples,mujoco,distributed]"
+# Hydra's Ray launcher (hydra/launcher=ray) without its cloudpickle<3 pin, which joblib 1.6 of
+# the dev extra contradicts; its local launcher does not import cloudpickle (docs/scaling.md).
+.venv/bin/python -m pip install -q --no-deps "hydra-ray-launcher==1.2.2"
 # Offscreen rendering (README picture) needs an EGL or OSMesa library; install one when root.
 if ! ldconfig -p 2>/dev/null | grep -q -E "libEGL.so.1|libOSMesa"; then
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then

@@ -1,7 +1,8 @@
 """Sweeps through Hydra's cluster launchers (docs/scaling.md): a 2-job ``-m`` sweep of
 ``experiment=tiny`` with ``hydra/launcher=submitit_local`` and with ``hydra/launcher=ray``, each
 job writing its own run directory. Skipped where the launcher plugin is not installed
-(``submitit``: the ``distributed`` extra; the Ray launcher: installed apart, docs/scaling.md).
+(``submitit``: the ``distributed`` extra; the Ray launcher: installed apart, without its
+dependencies, by ``scripts/setup.sh``; docs/scaling.md).
 """
 
 import os
@@ -60,6 +61,7 @@ def test_submitit_local_sweep(tmp_path):
     assert (tmp_path / ".submitit").is_dir()  # the jobs ran as submitit jobs
 
 
+@pytest.mark.slow  # (a local Ray instance: about a minute on a quiet 2-core machine)
 def test_ray_launcher_sweep(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
     launcher = [
