@@ -370,25 +370,28 @@ def plot(found: dict[str, dict[int, Any]], metrics: dict[str, Any], budget: int,
         title="(a) data efficiency: seeds, mean and 95% CI",
     )
     ax = axes[0, 1]
+    shown: list[float] = []  # every seed's value: the axis starts a little below the lowest
     for j, (key, label) in enumerate(
         (("success_top", "top level (0.175 m)"), ("success_tight", f"tight ({TIGHT_RADIUS} m)"))
     ):
         for i, name in enumerate(names):
             m = metrics[name][key]
-            x = i + (j - 0.5) * 0.35
+            x = i + (j - 0.5) * 0.4  # the seeds at x, their mean and interval just right of it
             ys = [v for v in m["per_seed"] if v is not None]
+            shown += ys
             ax.plot(
                 [x] * len(ys),
                 ys,
                 "o",
                 color=f"C{j}",
-                alpha=0.5,
-                ms=5,
+                alpha=0.7,
+                ms=6,
+                zorder=3,
                 label=label if i == 0 else None,
             )
             if m["mean"] is not None and np.isfinite(m["mean"]):
                 ax.errorbar(
-                    x,
+                    x + 0.1,
                     m["mean"],
                     yerr=[[m["mean"] - m["ci_low"]], [m["ci_high"] - m["mean"]]],
                     fmt="s",
@@ -396,13 +399,13 @@ def plot(found: dict[str, dict[int, Any]], metrics: dict[str, Any], budget: int,
                     capsize=3,
                     ms=4,
                 )
-    ax.set_xticks(
-        range(len(names)), [metrics[n]["label"] for n in names], rotation=20, ha="right", fontsize=8
-    )
+    ax.set_xticks(range(len(names)), [metrics[n]["label"] for n in names], fontsize=8)
+    plt.setp(ax.get_xticklabels(), rotation=20, ha="right", rotation_mode="anchor")
     ax.set_xlim(-0.5, len(names) - 0.5)
+    floor = max(0.0, np.floor(20 * min(shown)) / 20 - 0.05) if shown else 0.0
     ax.set(
-        ylabel="fixed-goal success rate",
-        ylim=(-0.02, 1.02),
+        ylabel=f"fixed-goal success rate (axis from {floor:.2f})",
+        ylim=(floor, 1.01),
         title="(b) precision: success per seed, mean and 95% CI",
     )
     ax.legend(fontsize=8)
