@@ -14,6 +14,10 @@ defaults:
 total_frames: 163_840
 env:
   num_envs: 8
+  factory:
+    # the 8 snakes' physics on both cores of a 2-core machine: the same numbers as on one
+    # (tests/test_snake_envs.py), the learner stays on one torch thread
+    physics_threads: 2
 checkpoint:
   every: 4
 eval:
