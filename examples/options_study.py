@@ -28,7 +28,10 @@ that reached the budget, from ``checkpoints/last.pt``, deterministic, domain ran
   the top level (``examples/rhythm_analysis.py``).
 
 Per method: the mean over seeds with a 95% percentile bootstrap interval (``examples/_runs.py``)
-and every seed's value; censored seeds are listed. The evaluation of each run is cached in
+and every seed's value; censored seeds are listed. Then the protocol's decision rules, applied
+mechanically (:func:`verdicts`, ``metrics.json["verdicts"]`` and the end of ``table.md``):
+"options help" and "two-phase" per option arm, ``pending`` until every arm compared has its 5
+seeds. The evaluation of each run is cached in
 ``<run>/study_eval.json`` (redone when the checkpoint's frame count changes).
 
     python examples/options_study.py run --root outputs/options_study --max-minutes 170
@@ -109,6 +112,13 @@ for _xi in XI_SWEEP:
         (*METHODS["ppoc_until"].overrides, f"algo.loss.termination_margin={_xi}"),
         True,
     )
+#: Each option arm and the flat arms it is judged against (the protocol's decision rules; the
+#: rhythm arm against the flat policy under the same rhythm restriction).
+VERDICT_ARMS = {
+    "ppoc": ("ppo", "ppo_kf"),
+    "ppoc_until": ("ppo", "ppo_kf"),
+    "ppoc_rhythm": ("ppo_rhythm",),
+}
 MAIN = ("ppoc", "ppoc_until", "ppo", "ppo_kf", "ppoc_rhythm", "ppo_rhythm")
 
 TIGHT_RADIUS = 0.10  # m, beyond the curriculum's last 0.175 m
@@ -492,6 +502,76 @@ def table(metrics: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _interval(m: dict[str, Any], key: str) -> tuple[float, float] | None:
+    """``(ci_low, ci_high)`` of ``m[key]``, None where undefined."""
+    low, high = m[key]["ci_low"], m[key]["ci_high"]
+    if low is None or high is None or not (np.isfinite(low) and np.isfinite(high)):
+        return None
+    return float(low), float(high)
+
+
+def verdicts(metrics: dict[str, Any], seeds_needed: int = len(SEEDS)) -> dict[str, Any]:
+    """The protocol's decision rules (``docs/options_study.md``, fixed before the runs), applied
+    to each option arm of :data:`VERDICT_ARMS` against its flat baselines:
+
+    - ``options_help``: the arm's frames-to-top interval lies below every baseline's (its high
+      end under their low ends) **or** its tight-radius success interval lies above every
+      baseline's;
+    - ``two_phase``: the arm's Spearman(rho_g, K_f) interval lies above 0 (false where K_f
+      never varied: the Spearman is then undefined).
+
+    A verdict is ``"pending"`` until the arm and each baseline have ``seeds_needed`` complete
+    seeds; otherwise ``"yes"`` or ``"not reproduced"``, with the intervals it was decided on."""
+    out: dict[str, Any] = {}
+    for arm, baselines in VERDICT_ARMS.items():
+        names = (arm, *baselines)
+        seeds = {n: metrics[n]["seeds"] if n in metrics else 0 for n in names}
+        entry: dict[str, Any] = {"baselines": list(baselines), "seeds": seeds}
+        if min(seeds.values()) < seeds_needed:
+            entry |= {"options_help": "pending", "two_phase": "pending"}
+            out[arm] = entry
+            continue
+        m, base = metrics[arm], [metrics[b] for b in baselines]
+        own_frames, own_tight = _interval(m, "frames_to_top"), _interval(m, "success_tight")
+        faster = own_frames is not None and all(
+            (b_frames := _interval(b, "frames_to_top")) is not None and own_frames[1] < b_frames[0]
+            for b in base
+        )
+        precise = own_tight is not None and all(
+            (b_tight := _interval(b, "success_tight")) is not None and own_tight[0] > b_tight[1]
+            for b in base
+        )
+        spearman = _interval(m, "two_phase_spearman")
+        entry |= {
+            "faster": faster,
+            "more_precise": precise,
+            "options_help": "yes" if faster or precise else "not reproduced",
+            "two_phase": "yes" if spearman is not None and spearman[0] > 0 else "not reproduced",
+            "intervals": {
+                n: {
+                    "frames_to_top": _interval(metrics[n], "frames_to_top"),
+                    "success_tight": _interval(metrics[n], "success_tight"),
+                }
+                for n in names
+            }
+            | {"two_phase_spearman": spearman},
+        }
+        out[arm] = entry
+    return out
+
+
+def verdict_lines(found: dict[str, Any]) -> str:
+    """The verdicts as markdown lines under the table."""
+    lines = ["", "Decision rules (docs/options_study.md):", ""]
+    for arm, v in found.items():
+        seeds = ", ".join(f"{n} {k}" for n, k in v["seeds"].items())
+        lines.append(
+            f"- `{arm}` vs {', '.join(f'`{b}`' for b in v['baselines'])}: options help: "
+            f"**{v['options_help']}**; two-phase: **{v['two_phase']}** (complete seeds: {seeds})"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def report(root: Path, out: Path, budget: int, steps: int, rhythm_steps: int) -> dict[str, Any]:
     """Read and evaluate the runs under ``root``; write ``metrics.json``, ``table.md`` and
     ``options_study.png`` into ``out``."""
@@ -499,6 +579,7 @@ def report(root: Path, out: Path, budget: int, steps: int, rhythm_steps: int) ->
     if not found:
         raise SystemExit(f"no runs under {root} (expected {root}/<method>/seed=<s>)")
     metrics = {name: summarize_method(runs, METHODS[name], budget) for name, runs in found.items()}
+    decided = verdicts(metrics)
     plot(found, metrics, budget, out / "options_study.png")
     write_metrics(
         out / "metrics.json",
@@ -508,10 +589,11 @@ def report(root: Path, out: Path, budget: int, steps: int, rhythm_steps: int) ->
             "tight_radius_m": TIGHT_RADIUS,
             "eval_steps_per_level": steps,
             "methods": metrics,
+            "verdicts": decided,
             "source": source_revision(),
         },
     )
-    text = table(metrics)
+    text = table(metrics) + verdict_lines(decided)
     (out / "table.md").write_text(text)
     print(text, end="")
     return metrics

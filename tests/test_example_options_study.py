@@ -237,3 +237,42 @@ def test_kf_usage_counts_options_and_bins_a_continuous_kf(study):
     ]
     assert sum(usage.values()) == pytest.approx(1.0)
     assert all(v == pytest.approx(1 / 6, abs=0.01) for v in usage.values())
+
+
+def _arm(seeds, frames, tight, spearman=(None, None)):
+    """A method's metrics entry as summarize_method writes it: intervals only."""
+
+    def interval(low_high):
+        low, high = low_high
+        return {"mean": None if low is None else (low + high) / 2, "ci_low": low, "ci_high": high}
+
+    return {
+        "seeds": seeds,
+        "frames_to_top": interval(frames),
+        "success_tight": interval(tight),
+        "two_phase_spearman": interval(spearman),
+    }
+
+
+def test_the_decision_rules_need_every_seed_and_strictly_separated_intervals(study):
+    ppo, ppo_kf = _arm(5, (300e3, 400e3), (0.90, 0.95)), _arm(5, (350e3, 500e3), (0.85, 0.97))
+    # faster than both: its interval's high end below both low ends; two-phase: Spearman > 0
+    metrics = {"ppoc": _arm(5, (200e3, 290e3), (0.9, 0.99), (0.1, 0.4)), "ppo": ppo}
+    metrics["ppo_kf"] = ppo_kf
+    v = study.verdicts(metrics)["ppoc"]
+    assert (v["faster"], v["more_precise"]) == (True, False)
+    assert (v["options_help"], v["two_phase"]) == ("yes", "yes")
+    # overlapping one baseline (310e3 > 300e3) is not faster; more precise than both is enough
+    metrics["ppoc"] = _arm(5, (200e3, 310e3), (0.98, 1.0), (-0.1, 0.3))
+    v = study.verdicts(metrics)["ppoc"]
+    assert (v["faster"], v["more_precise"], v["options_help"]) == (False, True, "yes")
+    assert v["two_phase"] == "not reproduced"  # the interval reaches below 0
+    # neither; and K_f that never varied (Spearman undefined) is not two-phase
+    metrics["ppoc"] = _arm(5, (200e3, 310e3), (0.96, 1.0))
+    v = study.verdicts(metrics)["ppoc"]
+    assert (v["options_help"], v["two_phase"]) == ("not reproduced", "not reproduced")
+    # fewer than 5 complete seeds on any side: pending, whatever the intervals say
+    metrics["ppo_kf"] = _arm(4, (350e3, 500e3), (0.85, 0.97))
+    assert study.verdicts(metrics)["ppoc"]["options_help"] == "pending"
+    assert study.verdicts(metrics)["ppoc_rhythm"]["seeds"] == {"ppoc_rhythm": 0, "ppo_rhythm": 0}
+    assert "**pending**" in study.verdict_lines(study.verdicts(metrics))
