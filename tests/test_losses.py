@@ -4,10 +4,11 @@ frozen parts, and the exact reduction to TorchRL's ClipPPOLoss with a single opt
 import numpy as np
 import pytest
 import torch
+from option_batches import single_option_batch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from test_modules_tabular import one_hot, tabular_agent
-from torchrl.data import Bounded, Categorical
+from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import ClipPPOLoss
 
@@ -242,29 +243,9 @@ def test_frozen_parts_get_no_gradient_and_do_not_change():
 
 
 def _single_option_setup(distribution, seed=0):
-    torch.manual_seed(seed)
-    if distribution == "categorical":
-        spec = Categorical(4)
-    else:
-        spec = Bounded(-2, 2, shape=(3,))
-    agent = build_option_agent(5, spec, 1, hidden=(32, 32), distribution=distribution)
-    n = 64
-    td = TensorDict(
-        {
-            "observation": torch.randn(n, 5),
-            "prev_option": torch.zeros(n, dtype=torch.int64),
-            "is_init": torch.rand(n, 1) < 0.1,
-        },
-        batch_size=[n],
-    )
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        agent.executor(td)
-    # perturb the behaviour log-probs so that some ratios are clipped
-    td["action_log_prob"] = td["action_log_prob"] + 0.4 * torch.randn(n)
-    td["advantage"] = torch.randn(n, 1)
-    td["value_target"] = torch.randn(n, 1)
-    td["option_advantage"] = torch.zeros(n, 1)
-    return agent, td.exclude("next")
+    agent, td = single_option_batch(distribution, seed)
+    td["option_advantage"] = torch.zeros(td.shape[0], 1)
+    return agent, td
 
 
 @pytest.mark.parametrize("normalize_advantage", [False, True])
