@@ -1,10 +1,12 @@
-"""A one-option agent and a batch it just acted on, for the tests that reduce an option loss
-to TorchRL's ``ClipPPOLoss`` (PPOC, DAC)."""
+"""What the tests that reduce a one-option loss to TorchRL's ``ClipPPOLoss`` (PPOC, DAC) share:
+the agent and a batch it just acted on, the TorchRL loss, and the gradients compared."""
 
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
 from torchrl.data import Bounded, Categorical
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import ClipPPOLoss
 
 from optionrl.modules import build_option_agent
 
@@ -30,3 +32,29 @@ def single_option_batch(distribution: str, seed: int = 0, n: int = 64):
     td["advantage"] = torch.randn(n, 1)
     td["value_target"] = torch.randn(n, 1)
     return agent, td.exclude("next")
+
+
+def torchrl_clip_ppo(agent, entropy: bool, normalize_advantage: bool) -> ClipPPOLoss:
+    """TorchRL's ``ClipPPOLoss`` on the agent's intra-option policy and critic network (clip
+    0.2, entropy 0.01 if ``entropy``, critic coefficient 1): what a one-option loss reduces to."""
+    critic = TensorDictModule(
+        agent.critic.module, in_keys=["observation"], out_keys=["state_value"]
+    )
+    return ClipPPOLoss(
+        agent.policy,
+        critic,
+        clip_epsilon=0.2,
+        entropy_bonus=entropy,
+        entropy_coeff=0.01,
+        critic_coeff=1.0,
+        normalize_advantage=normalize_advantage,
+        functional=False,
+    )
+
+
+def policy_and_critic_gradients(agent, out) -> list[torch.Tensor]:
+    """The gradients of the sum of a loss output's ``loss_*`` terms on the intra-option policy's
+    and the critic's parameters."""
+    agent.zero_grad()
+    sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+    return [p.grad.clone() for p in [*agent.policy.parameters(), *agent.critic.parameters()]]

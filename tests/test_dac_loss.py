@@ -8,14 +8,13 @@ import statistics
 import numpy as np
 import pytest
 import torch
-from option_batches import single_option_batch
+from option_batches import policy_and_critic_gradients, single_option_batch, torchrl_clip_ppo
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from test_modules_tabular import one_hot, tabular_agent
 from torchrl.data import Bounded
 from torchrl.envs import GymEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from optionrl import make_option_transforms
@@ -235,19 +234,7 @@ def test_single_option_dac_equals_torchrl_clip_ppo(distribution, normalize_advan
         critic_coeff=1.0,
         normalize_advantage=normalize_advantage,
     )
-    critic = TensorDictModule(
-        agent.critic.module, in_keys=["observation"], out_keys=["state_value"]
-    )
-    theirs = ClipPPOLoss(
-        agent.policy,
-        critic,
-        clip_epsilon=0.2,
-        entropy_bonus=entropy,
-        entropy_coeff=0.01,
-        critic_coeff=1.0,
-        normalize_advantage=normalize_advantage,
-        functional=False,
-    )
+    theirs = torchrl_clip_ppo(agent, entropy, normalize_advantage)
     out_ours, out_theirs = ours(td), theirs(td)
     assert out_theirs["clip_fraction"] > 0
     for key in ["loss_objective", "loss_critic", "clip_fraction"] + (
@@ -266,12 +253,8 @@ def test_single_option_dac_equals_torchrl_clip_ppo(distribution, normalize_advan
     for name, param in agent.named_parameters():
         assert param.grad is None or param.grad.abs().max() < 1e-10, name
 
-    def grads(out):
-        agent.zero_grad()
-        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
-        return [p.grad.clone() for p in [*agent.policy.parameters(), *agent.critic.parameters()]]
-
-    for g_ours, g_theirs in zip(grads(ours(td)), grads(theirs(td)), strict=True):
+    grads = policy_and_critic_gradients
+    for g_ours, g_theirs in zip(grads(agent, ours(td)), grads(agent, theirs(td)), strict=True):
         torch.testing.assert_close(g_ours, g_theirs, rtol=1e-5, atol=1e-7)
 
 

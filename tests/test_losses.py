@@ -4,13 +4,11 @@ frozen parts, and the exact reduction to TorchRL's ClipPPOLoss with a single opt
 import numpy as np
 import pytest
 import torch
-from option_batches import single_option_batch
+from option_batches import policy_and_critic_gradients, single_option_batch, torchrl_clip_ppo
 from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
 from test_modules_tabular import one_hot, tabular_agent
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import ClipPPOLoss
 
 from optionrl.modules import PART_NAMES, build_option_agent
 from optionrl.objectives import OptionGAE, PPOCLoss
@@ -263,19 +261,7 @@ def test_single_option_ppoc_equals_torchrl_clip_ppo(distribution, normalize_adva
         termination_margin=0.0,
         normalize_advantage=normalize_advantage,
     )
-    critic = TensorDictModule(
-        agent.critic.module, in_keys=["observation"], out_keys=["state_value"]
-    )
-    theirs = ClipPPOLoss(
-        agent.policy,
-        critic,
-        clip_epsilon=0.2,
-        entropy_bonus=entropy,
-        entropy_coeff=0.01,
-        critic_coeff=1.0,
-        normalize_advantage=normalize_advantage,
-        functional=False,
-    )
+    theirs = torchrl_clip_ppo(agent, entropy, normalize_advantage)
     out_ours, out_theirs = ours(td), theirs(td)
     keys = ["loss_objective", "loss_critic"] + (["loss_entropy"] if entropy else [])
     for key in keys:
@@ -283,12 +269,8 @@ def test_single_option_ppoc_equals_torchrl_clip_ppo(distribution, normalize_adva
     for key in ["loss_termination", "loss_option_policy", "loss_option_entropy"]:
         assert out_ours[key].abs().item() < 1e-7, key
 
-    def grads(out):
-        agent.zero_grad()
-        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
-        return [p.grad.clone() for p in [*agent.policy.parameters(), *agent.critic.parameters()]]
-
-    for g_ours, g_theirs in zip(grads(ours(td)), grads(theirs(td)), strict=True):
+    grads = policy_and_critic_gradients
+    for g_ours, g_theirs in zip(grads(agent, ours(td)), grads(agent, theirs(td)), strict=True):
         torch.testing.assert_close(g_ours, g_theirs, rtol=1e-5, atol=1e-7)
 
 
