@@ -23,6 +23,9 @@ that reached the budget, from ``checkpoints/last.pt``, deterministic, domain ran
   predicts > 0: large K_f far away); undefined (null) when K_f never varies;
 - ``kf_usage``: the share of those steps at each K_f (options, fixed K_f), or for a K_f set
   continuously (``ppo_kf``) the share in each of :data:`KF_BINS`;
+- for the option methods, from the training logs: how many frames after the stage switch the
+  options collapsed to one for good (one option above 95% of every later batch's steps), and the
+  largest option's share and the mean option duration over the last 10% of the frames;
 - ``body_wave_hz`` against ``cpg_hz``: the body wave's frequency (peak of the summed curvature
   spectra) and the CPG's own frequency at the mean K_f, one snake, :data:`RHYTHM_STEPS` steps at
   the top level (``examples/rhythm_analysis.py``).
@@ -122,6 +125,8 @@ VERDICT_ARMS = {
 MAIN = ("ppoc", "ppoc_until", "ppo", "ppo_kf", "ppoc_rhythm", "ppo_rhythm")
 
 TIGHT_RADIUS = 0.10  # m, beyond the curriculum's last 0.175 m
+COLLAPSED_SHARE = 0.95  # one option above this share of a batch's steps: collapsed (OptionHealth)
+FINAL_FRACTION = 0.1  # the "final" option statistics average the last 10% of a run's frames
 EVAL_STEPS = 1200  # control steps per level (60 s at 20 Hz), as scenario=fixed_goals
 EVAL_SNAKES = 4
 EVAL_SEED = 0  # level i's goals are drawn with seed EVAL_SEED + i, as scenario=fixed_goals
@@ -164,6 +169,7 @@ def training_record(run_dir: Path, budget: int) -> dict[str, Any]:
         tasks_to_top = float(tasks[-1, 1]) if len(tasks) else float("nan")
     else:
         tasks_to_top = float(tasks[tasks[:, 0] == passed, 1][0])
+    switch = first_frame_at_least(scalar_rows(run_dir, "stage"), 1.0)
     return {
         "frames": frames,
         "wall_minutes": minutes,
@@ -171,8 +177,41 @@ def training_record(run_dir: Path, budget: int) -> dict[str, Any]:
         "censored": passed is None,
         "frames_to_top": float(budget if passed is None else passed),
         "tasks_to_top": tasks_to_top,
-        "stage_switch_frame": first_frame_at_least(scalar_rows(run_dir, "stage"), 1.0),
+        "stage_switch_frame": switch,
         "task_level": level.tolist(),
+        **option_record(run_dir, switch, frames),
+    }
+
+
+def option_record(run_dir: Path, switch: int | None, frames: int) -> dict[str, Any]:
+    """How the options behaved once free, from the training logs (empty for a flat method):
+
+    - ``collapse_after_switch``: frames from the stage switch to the first batch from which on
+      one option runs more than :data:`COLLAPSED_SHARE` of the steps in every batch (the
+      diagnostics' degenerate-usage threshold); None if the options never switched or never
+      stayed collapsed;
+    - ``top_option_share_final`` / ``option_duration_final``: the largest option's share of the
+      steps and the mean option duration (steps), averaged over the batches of the last
+      :data:`FINAL_FRACTION` of the frames."""
+    usage = sorted((run_dir / "logs" / "optionrl" / "scalars" / "option_usage").glob("*.csv"))
+    if not usage:
+        return {}
+    shares = [scalar_rows(run_dir, f"option_usage/{path.stem}") for path in usage]
+    steps, top = shares[0][:, 0], np.max([rows[:, 1] for rows in shares], axis=0)
+    duration = scalar_rows(run_dir, "option_duration")
+    late = steps > (1 - FINAL_FRACTION) * frames
+    collapse = None
+    if switch is not None:
+        free = steps > switch  # (the batch that switched was collected before it)
+        spread = np.flatnonzero(free & (top <= COLLAPSED_SHARE))
+        after = steps[free] if not spread.size else steps[steps > steps[spread[-1]]]
+        collapse = int(after[0] - switch) if after.size else None
+    return {
+        "collapse_after_switch": collapse,
+        "top_option_share_final": float(top[late].mean()),
+        "option_duration_final": float(
+            duration[duration[:, 0] > (1 - FINAL_FRACTION) * frames, 1].mean()
+        ),
     }
 
 
@@ -331,6 +370,9 @@ def summarize_method(
     }
     if method.options:
         out["stage_switch_frames"] = [done[s]["stage_switch_frame"] for s in seeds]
+        out["collapse_after_switch"] = [done[s].get("collapse_after_switch") for s in seeds]
+        out["top_option_share_final"] = stat("top_option_share_final")
+        out["option_duration_final"] = stat("option_duration_final")
     return out
 
 
@@ -499,6 +541,22 @@ def table(metrics: dict[str, Any]) -> str:
             f"| {cell(m['success_tight'], '.2f')} | {cell(m['speed_mps'], '.3f')} "
             f"| {cell(m['two_phase_spearman'], '.2f')} | {wave} / {cpg} | {short} |"
         )
+    options = {name: m for name, m in metrics.items() if "stage_switch_frames" in m}
+    if options:
+        lines += [
+            "",
+            "| method | stage switch (frames) | collapsed to one option after (frames) "
+            "| largest option's share, final | option duration, final (steps) |",
+            "|---|---|---|---|---|",
+        ]
+        for m in options.values():
+            switch = ", ".join("-" if f is None else str(f) for f in m["stage_switch_frames"])
+            collapse = ", ".join("-" if f is None else str(f) for f in m["collapse_after_switch"])
+            lines.append(
+                f"| {m['label']} | {switch or '-'} | {collapse or '-'} "
+                f"| {cell(m['top_option_share_final'], '.2f')} "
+                f"| {cell(m['option_duration_final'], '.0f')} |"
+            )
     return "\n".join(lines) + "\n"
 
 

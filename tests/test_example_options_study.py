@@ -51,6 +51,28 @@ def test_training_record_reads_the_passing_batch_and_the_stage_switch(study, tmp
     assert record["wall_minutes"] == 4.0
 
 
+def test_the_option_record_finds_when_the_freed_options_collapse_for_good(study, tmp_path):
+    """10 batches of 1000 frames, switch logged with batch 2 (collected before it): spread in
+    batches 3-4, one option above 95% in 5, spread again in 6, collapsed from 7 to the end."""
+    run = tmp_path / "o"
+    _write_training(run, passed_at=2000, switch_at=2000, frames=range(1, 11))
+    top = [1.0, 1.0, 0.5, 0.6, 0.97, 0.9, 0.96, 0.99, 1.0, 1.0]
+    steps = [1000 * i for i in range(1, 11)]
+    _write_scalar(run, "option_usage/0", list(zip(steps, top, strict=True)))
+    _write_scalar(run, "option_usage/1", [(s, 1 - t) for s, t in zip(steps, top, strict=True)])
+    _write_scalar(run, "option_duration", [(s, float(s // 100)) for s in steps])
+    record = study.training_record(run, budget=10_000)
+    assert record["collapse_after_switch"] == 7000 - 2000
+    # the last 10% of 10,000 frames: the last batch only
+    assert record["top_option_share_final"] == 1.0 and record["option_duration_final"] == 100.0
+    # spread in the last batch: it never stayed collapsed
+    _write_scalar(run, "option_usage/0", [(s, 0.5) for s in steps])
+    assert study.training_record(run, budget=10_000)["collapse_after_switch"] is None
+    # a flat method has no option logs: nothing is added
+    _write_training(tmp_path / "flat", passed_at=2000, switch_at=None)
+    assert "collapse_after_switch" not in study.training_record(tmp_path / "flat", budget=4000)
+
+
 def test_a_run_that_never_passes_is_censored_at_the_budget(study, tmp_path):
     _write_training(tmp_path / "b", passed_at=None, switch_at=None, frames=(1, 2))
     record = study.training_record(tmp_path / "b", budget=4000)
@@ -133,6 +155,9 @@ def _evaluated(frames_to_top, censored, success_top, spearman, complete=True):
         "kf_usage": {"1": 1.0},
         "body_wave_hz": 0.9,
         "cpg_hz": 0.98,
+        "collapse_after_switch": None,
+        "top_option_share_final": success_top,  # (any number: checked as it is summarized)
+        "option_duration_final": 10.0,
     }
 
 
@@ -153,6 +178,8 @@ def test_summary_over_seeds_keeps_every_seed_and_lists_the_incomplete_apart(stud
     assert np.isnan(m["two_phase_spearman"]["mean"])  # undefined for every seed
     assert m["incomplete"] == [{"seed": 2, "frames": 2000, "frames_to_top": 2000.0}]
     assert m["stage_switch_frames"] == [None, None]
+    assert m["collapse_after_switch"] == [None, None]
+    assert m["top_option_share_final"]["mean"] == pytest.approx(0.7)
     assert "stage_switch_frames" not in study.summarize_method(runs, study.METHODS["ppo"], 4000)
 
 
