@@ -28,9 +28,9 @@ run_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
 # optionrl/apps/resume.py (RESUME_MAY_CHANGE) may differ (docs/training.md).
 resume: null
 # Start a fresh run from another run's learned weights, e.g. after a change of task (transfer):
-# the model and (unless fresh_task_state) the env task state of `checkpoint` (running
-# normalisation statistics, curriculum level); a fresh optimiser, counters from 0, the first
-# stage. Same algo, network and env shapes as the source. A resume of this run continues from
+# the model and (unless fresh_task_state) what the env takes of `checkpoint`'s task state
+# (running normalisation statistics, curriculum level); a fresh optimiser, counters and RNG,
+# the first stage. Same algo, network and env shapes as the source. A resume of this run continues from
 # its own checkpoint (docs/training.md, "Starting from another run").
 init:
   checkpoint: null

@@ -176,6 +176,11 @@ class FourRoomsEnv(EnvBase):
         self.episodes_finished = int(state["episodes_finished"])
         self.rng.set_state(state["rng"])
 
+    def load_warm_start_state(self, state: dict[str, Any]) -> None:
+        """From another run's :meth:`task_state`: its goal cell (this run counts its own
+        episodes to the next goal change and draws its own goals)."""
+        self.goal = int(state["goal"])
+
     def render_frame(self, pixels_per_cell: int = 16) -> np.ndarray:
         """RGB image (uint8) of the grid: walls dark, open cells light, the goal green and the
         walkers red (the ``render_frame`` hook that ``optionrl.train.video`` records)."""

@@ -104,6 +104,17 @@ def test_task_state_round_trip():
         other.load_task_state({"goal": 1})
 
 
+def test_a_warm_start_takes_the_goal_cell_only():
+    source = FourRoomsEnv(batch_size=2, max_steps=3, goal_change_every=2, seed=5)
+    source.rollout(7, break_when_any_done=False)  # the goal moved at least once
+    env = FourRoomsEnv(batch_size=2, max_steps=3, goal_change_every=2, seed=99)
+    rng = env.rng.get_state()
+    assert env.goal != source.goal
+    env.load_warm_start_state(source.task_state())
+    assert env.goal == source.goal and env.episodes_finished == 0
+    assert torch.equal(env.rng.get_state(), rng)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [

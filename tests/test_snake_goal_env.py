@@ -91,6 +91,24 @@ def test_task_state_and_metrics_through_trainer_hooks():
     assert metrics["task_level"] == 2.0 and "task_count" in metrics
 
 
+def test_a_warm_start_takes_the_curriculum_level_only():
+    """restore_task_state(..., warm_start=True): another run's level, not its task counts, its
+    passed flag, its success window or its goal RNG."""
+    source = TransformedEnv(_env(seed=3), Compose(StepCounter(), RewardSum()))
+    tracking = source.base_env.task.tracking
+    tracking.tracker.record([True] * 3)
+    tracking.tracker.level, tracking.tracker.passed_final = 2, True
+    tracking.counts["reached"] = 40
+    state = collect_task_state(source)
+    env = TransformedEnv(_env(seed=5), Compose(StepCounter(), RewardSum()))
+    own = collect_task_state(env)["base.env"]["tracking"]
+    restore_task_state(env, state, warm_start=True)
+    after = collect_task_state(env)["base.env"]["tracking"]
+    assert after["tracker"] == {"level": 2, "passed_final": False, "outcomes": []}
+    assert after["counts"] == own["counts"] and after["rng"] == own["rng"]
+    assert env.base_env.task.metrics()["task_level"] == 2.0
+
+
 def _compose(*overrides):
     with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
         return compose("train", overrides=list(overrides))

@@ -69,7 +69,7 @@ def test_a_warm_start_takes_the_weights_and_statistics_and_nothing_else(source, 
     assert any(not torch.equal(before[k], after[k]) for k in before)  # (they were not equal)
     assert trainer.optimizer.state_dict()["state"] == {}  # a fresh Adam
     assert (trainer.frames, trainer.iteration, trainer.episodes) == (0, 0, 0)
-    assert "rng" not in trainer._pending  # this run's own RNG streams
+    assert trainer._pending["warm_start"] and "rng" not in trainer._pending  # its own RNG
     collector = trainer._make_collector()  # the statistics arrive with the collector
     try:
         assert_same(collect_task_state(experiment.env), state["env_task_state"])

@@ -209,15 +209,21 @@ class CurriculumTracker:
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        level = int(state["level"])
+        self.start_at(int(state["level"]))
+        self.passed_final = bool(state["passed_final"])
+        self._outcomes = deque(state["outcomes"], maxlen=self.curriculum.window)
+
+    def start_at(self, level: int) -> None:
+        """Go to ``level`` with an empty success window, not yet passed (what a run started
+        from another run's checkpoint takes of its curriculum)."""
         if not 0 <= level < len(self.curriculum):
             raise ValueError(
                 f"checkpointed curriculum level {level} does not exist in this curriculum "
                 f"({len(self.curriculum)} levels); was the curriculum config changed?"
             )
         self.level = level
-        self.passed_final = bool(state["passed_final"])
-        self._outcomes = deque(state["outcomes"], maxlen=self.curriculum.window)
+        self.passed_final = False
+        self._outcomes.clear()
 
 
 def sample_goals(

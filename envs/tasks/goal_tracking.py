@@ -336,3 +336,8 @@ class GoalTracking:
         self.tracker.load_state_dict(state["tracker"])
         self.counts = {name: int(state["counts"].get(name, 0)) for name in TASK_OUTCOMES}
         self.rng.bit_generator.state = state["rng"]
+
+    def load_warm_start_state(self, state: Mapping[str, Any]) -> None:
+        """From another run's :meth:`state_dict`: its curriculum level only (this run counts
+        its own tasks, passes the level itself and draws its own goals)."""
+        self.tracker.start_at(int(state["tracker"]["level"]))

@@ -242,6 +242,10 @@ class SnakeGoalTask:
         self.tracking.load_state_dict(state["tracking"])
         self.diverged_count = int(state["diverged"])
 
+    def load_warm_start_state(self, state: Mapping[str, Any]) -> None:
+        """From another run's :meth:`state_dict`: its curriculum level (``GoalTracking``)."""
+        self.tracking.load_warm_start_state(state["tracking"])
+
 
 class SnakeGoalEnv(SnakeEnv):
     """:class:`~optionrl_envs.snake.torchrl_env.SnakeEnv` with a :class:`SnakeGoalTask` and the
@@ -257,6 +261,9 @@ class SnakeGoalEnv(SnakeEnv):
 
     def load_task_state(self, state: dict[str, Any]) -> None:
         self.task.load_state_dict(state)
+
+    def load_warm_start_state(self, state: dict[str, Any]) -> None:
+        self.task.load_warm_start_state(state)
 
     def metrics(self) -> dict[str, float]:
         return self.task.metrics()

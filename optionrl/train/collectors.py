@@ -132,8 +132,11 @@ class WorkerCollector(Collector):
         return {"task_state": collect_task_state(self.env), "rng": rng_state()}
 
     def load_worker_state(self, state: Mapping[str, Any]) -> None:
-        restore_task_state(self.env, state["task_state"])
-        if "rng" in state:  # (a warm start hands over task state only)
+        """Restore a worker's task and RNG states; a warm start (``state["warm_start"]``) hands
+        over another run's task state only (``task_hooks.restore_task_state``)."""
+        warm_start = bool(state.get("warm_start"))
+        restore_task_state(self.env, state["task_state"], warm_start=warm_start)
+        if not warm_start:
             set_rng_state(state["rng"])
 
     def hook_metrics(self) -> dict[str, list[float]]:

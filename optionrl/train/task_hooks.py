@@ -5,6 +5,10 @@ transforms, or each sub-env of a ``SerialEnv`` — may implement
 
 - ``task_state() -> dict`` and ``load_task_state(dict)``: task state such as a curriculum level
   or the Four Rooms goal cell; the trainer stores it in checkpoints and restores it on resume;
+- ``load_warm_start_state(dict)`` (optional): what a new run started from another run's
+  checkpoint (``init.checkpoint``) takes of that run's ``task_state()``, e.g. the curriculum
+  level but not the task counts or the task's RNG; without it the whole state is loaded (right
+  for running statistics such as the observation normalisation);
 - ``metrics() -> dict[str, float]``: scalars the trainer logs every iteration.
 
 (The hook names differ from ``state_dict`` on purpose: TorchRL envs and transforms are
@@ -65,9 +69,15 @@ def task_state_owners(env: EnvBase) -> set[str]:
     return {path for path, obj in env_stack(env) if hook(obj, "load_task_state")}
 
 
-def restore_task_state(env: EnvBase, state: dict[str, Any]) -> None:
-    """Inverse of :func:`collect_task_state`; a mismatch of hook owners is a clear error."""
-    owners = {path: h for path, obj in env_stack(env) if (h := hook(obj, "load_task_state"))}
+def restore_task_state(env: EnvBase, state: dict[str, Any], warm_start: bool = False) -> None:
+    """Inverse of :func:`collect_task_state`; a mismatch of hook owners is a clear error. With
+    ``warm_start`` (``state`` is another run's), each owner's ``load_warm_start_state`` takes
+    what it wants of it where the owner has that hook."""
+    owners = {
+        path: (warm_start and hook(obj, "load_warm_start_state")) or h
+        for path, obj in env_stack(env)
+        if (h := hook(obj, "load_task_state"))
+    }
     if set(owners) != set(state):
         raise ValueError(
             f"env task state in the checkpoint belongs to {sorted(state)} but the configured env "

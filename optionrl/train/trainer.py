@@ -391,9 +391,10 @@ class Trainer:
             auto_register_policy_transforms=False,  # the apps add the option transforms
         )
         if self._pending is not None:
-            if "rng" in self._pending:  # (a warm start keeps this run's own RNG streams)
+            warm_start = self._pending.get("warm_start", False)  # (keeps this run's RNG)
+            if not warm_start:
                 set_rng_state(self._pending["rng"])
-            restore_task_state(self.env, self._pending["env_task_state"])
+            restore_task_state(self.env, self._pending["env_task_state"], warm_start=warm_start)
             self._pending = None
         return collector
 
@@ -418,7 +419,7 @@ class Trainer:
             **options,
         )
         if self._pending is not None:
-            if "rng" in self._pending:
+            if not self._pending.get("warm_start", False):
                 set_rng_state(self._pending["rng"])
             try:
                 self._workers.load_worker_states(self._pending["collector_workers"])
@@ -504,10 +505,11 @@ class Trainer:
     ) -> None:
         """Start this fresh run from another run's learned weights (``init.checkpoint``: a task
         change, fine-tuning): its model (policy, critic, option heads) and, if ``task_state``,
-        its env task state (running normalisation statistics, a curriculum's level). Nothing
-        else: the run keeps its own fresh Adam state, frame counters, RNG streams and first
-        stage, so it counts its frames from 0 after the change. Clear errors (naming
-        ``source``) if the checkpoint does not fit, before any training."""
+        what the env takes of its env task state (the running normalisation statistics, a
+        curriculum's level; ``load_warm_start_state`` in ``task_hooks``). Nothing else: the run
+        keeps its own fresh Adam state, frame and task counters, RNG streams and first stage,
+        so it counts from 0 after the change. Clear errors (naming ``source``) if the
+        checkpoint does not fit, before any training."""
         if self.frames:
             raise RuntimeError(f"warm_start needs a fresh run, this one is at {self.frames} frames")
         self._check_fits(state, source, "start from it")
@@ -527,11 +529,10 @@ class Trainer:
                     f"run's env has task hooks at {sorted(owners)}; start from a run of the same "
                     "env stack, or set init.fresh_task_state=true"
                 )
+            self._pending = {"warm_start": True, "env_task_state": saved}
             if self.settings.collector_backend in WORKER_BACKENDS:
-                every = [{"task_state": saved}] * self.settings.collector_workers
-                self._pending = {"collector_workers": every}
-            else:
-                self._pending = {"env_task_state": saved}
+                worker = {"task_state": saved, "warm_start": True}
+                self._pending["collector_workers"] = [worker] * self.settings.collector_workers
         self._apply_stage()
         log.info("started from the weights of %s", source)
 
