@@ -1,17 +1,22 @@
-"""Env throughput benchmark: ``python -m benchmarks.snake_env [--quick]`` prints one
-JSON object.
+"""Env throughput benchmark: ``python -m benchmarks.snake_env [--snake paper_kf] [--threads N]
+[--json] [--quick]`` prints a table, and with ``--json`` one JSON object as its last line.
 
-Keys (control steps per second, one control step = ``config.n_substeps`` physics steps):
+Keys (control steps per second, one control step = ``config.n_substeps`` physics steps), on the
+``--snake`` preset (default ``paper_kf``, the configs' default snake):
 
 - ``raw_bound``: bare ``mujoco.mj_step(m, d, nstep=substeps)`` on the same model, one core.
+- ``raw_bound_all_cores``: the same in ``--threads`` threads at once (default: every core),
+  each with its own model and data, summed (``mj_step`` releases the GIL): what the cores can
+  simulate at most.
 - ``batched``: {B: steps/s summed over snakes} for :class:`SnakeEnv` with B snakes, B in
   {1, 4, 16, 64}, single-threaded physics.
-- ``batched_threads``: the same with the physics of the batch split over ``--threads`` threads.
+- ``batched_all_cores``: the same with the physics of the batch split over ``--threads``
+  threads (``SnakeEnv(n_threads=...)``, ``env.factory.physics_threads``).
 - ``dm_control_wrapper``: TorchRL ``DMControlWrapper`` around the dm_control face in a
   ``SerialEnv`` (one snake).
-- ``ratios``: {B: batched / raw_bound} (``batched_vs_raw_bound``) and {B: batched /
-  dm_control_wrapper}, single- and multi-threaded (``batched_vs_dm_control_wrapper``,
-  ``batched_threads_vs_dm_control_wrapper``).
+- ``ratios``: per B, ``batched_vs_raw_bound`` and ``batched_all_cores_vs_raw_bound_all_cores``
+  (the share of the bound the env reaches at the same number of cores; issue target >= 0.9),
+  and both against ``dm_control_wrapper``.
 
 All numbers are wall-clock; ``load_average_1min_at_start`` records how busy the machine was
 (other processes competing for the cores lower every number, threads most).
@@ -22,13 +27,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import threading
 import time
 
 import mujoco
 import numpy as np
 import torch
 
-from optionrl_envs.snake.config import SnakeConfig
+from optionrl_envs.snake.config import PRESETS, SnakeConfig
 from optionrl_envs.snake.model import SnakeLayout, build_model
 from optionrl_envs.snake.suite import load
 from optionrl_envs.snake.torchrl_env import SnakeEnv
@@ -45,6 +51,34 @@ def raw_bound(config: SnakeConfig, n_steps: int) -> float:
     for _ in range(n_steps):
         mujoco.mj_step(model, data, nstep)
     return n_steps / (time.perf_counter() - start)
+
+
+def raw_bound_all_cores(config: SnakeConfig, n_steps: int, n_threads: int) -> float:
+    """Summed control steps/s of :func:`raw_bound`'s loop in ``n_threads`` threads at once, each
+    on its own model and data (started together behind a barrier)."""
+    rates: list[float] = []
+    barrier = threading.Barrier(n_threads)
+
+    def one() -> None:
+        model = build_model(config)
+        data = mujoco.MjData(model)
+        data.ctrl[SnakeLayout.from_model(model, config).chamber_ctrl[0::2]] = (
+            config.max_pressure / 2
+        )
+        nstep = config.n_substeps
+        mujoco.mj_step(model, data, nstep)
+        barrier.wait()
+        start = time.perf_counter()
+        for _ in range(n_steps):
+            mujoco.mj_step(model, data, nstep)
+        rates.append(n_steps / (time.perf_counter() - start))
+
+    threads = [threading.Thread(target=one) for _ in range(n_threads)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    return sum(rates)
 
 
 def _actions(batch: int, n: int, n_steps: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
@@ -103,15 +137,21 @@ def dm_control_wrapper(config: SnakeConfig, n_steps: int) -> float:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="few steps (smoke run)")
-    parser.add_argument("--threads", type=int, default=2, help="threads for batched_threads")
+    parser.add_argument(
+        "--threads", type=int, default=os.cpu_count(), help="threads of the all-cores numbers"
+    )
+    parser.add_argument("--snake", choices=sorted(PRESETS), default="paper_kf")
+    parser.add_argument("--json", action="store_true", help="end with one JSON object")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    config = SnakeConfig()
+    config = PRESETS[args.snake]
     budget = 40 if args.quick else 400  # control steps per snake-run, scaled down for big B
     result = {
+        "snake": args.snake,
         "raw_bound": raw_bound(config, 5 * budget),
+        "raw_bound_all_cores": raw_bound_all_cores(config, 5 * budget, args.threads),
         "batched": {},
-        "batched_threads": {},
+        "batched_all_cores": {},
         "threads": args.threads,
         "substeps_per_control_step": config.n_substeps,
         "cpu_count": os.cpu_count(),
@@ -120,22 +160,44 @@ def main(argv: list[str] | None = None) -> dict:
     for batch in (1, 4, 16, 64):
         steps = max(5, budget * 4 // max(batch, 4))
         result["batched"][batch] = batched(config, batch, steps, 1)
-        result["batched_threads"][batch] = batched(config, batch, steps, args.threads)
+        result["batched_all_cores"][batch] = batched(config, batch, steps, args.threads)
     result["dm_control_wrapper"] = dm_control_wrapper(config, 2 * budget)
     result["ratios"] = {
         f"{key}_vs_{base}": {b: round(v / result[base], 3) for b, v in result[key].items()}
         for key, base in (
             ("batched", "raw_bound"),
+            ("batched_all_cores", "raw_bound_all_cores"),
             ("batched", "dm_control_wrapper"),
-            ("batched_threads", "dm_control_wrapper"),
+            ("batched_all_cores", "dm_control_wrapper"),
         )
     }
-    for key in ("batched", "batched_threads"):
+    for key in ("batched", "batched_all_cores"):
         result[key] = {b: round(v, 1) for b, v in result[key].items()}
-    result["raw_bound"] = round(result["raw_bound"], 1)
-    result["dm_control_wrapper"] = round(result["dm_control_wrapper"], 1)
-    print(json.dumps(result))
+    for key in ("raw_bound", "raw_bound_all_cores", "dm_control_wrapper"):
+        result[key] = round(result[key], 1)
+    print_table(result)
+    if args.json:
+        print(json.dumps(result))
     return result
+
+
+def print_table(result: dict) -> None:
+    """The numbers of :func:`main` for a reader."""
+    threads = result["threads"]
+    print(f"snake {result['snake']}, control steps/s (load {result['load_average_1min_at_start']})")
+    print(
+        f"  raw mj_step bound: {result['raw_bound']} (1 core), {result['raw_bound_all_cores']} "
+        f"({threads} threads)"
+    )
+    print(f"  DMControlWrapper (1 snake): {result['dm_control_wrapper']}")
+    ratios = result["ratios"]
+    for b in result["batched"]:
+        one = ratios["batched_vs_raw_bound"][b]
+        every = ratios["batched_all_cores_vs_raw_bound_all_cores"][b]
+        print(
+            f"  B={b:<3} batched {result['batched'][b]:>8} ({one:.0%} of the bound), "
+            f"{threads} threads {result['batched_all_cores'][b]:>8} ({every:.0%})"
+        )
 
 
 if __name__ == "__main__":
