@@ -18,7 +18,9 @@ machine ``ratio_cpu`` is the steadier number. ``--json`` prints one JSON object:
 - ``timings_us``: per benchmark ``ours`` / ``theirs`` (wall) and ``ours_cpu`` /
   ``theirs_cpu`` medians in microseconds;
 - ``repeats`` (rounds per benchmark), ``threads``, ``options``, ``torch``,
-  ``load_average_1min_at_start``.
+  ``load_average_1min_at_start``;
+- ``ppoc_loss_ratio``, ``option_gae_ratio``, ``executor_ratio_b64``: the CPU-time ratios of
+  ``ppoc_loss``, ``option_gae`` and ``executor_b64`` under the names of the targets.
 
 ``--quick`` (smoke run) times one round after one warm-up call: its numbers are not timings.
 """
@@ -190,6 +192,13 @@ def main(argv: list[str] | None = None) -> dict:
         "options": args.options,
         "torch": torch.__version__,
         "load_average_1min_at_start": load,
+    }
+    # the names the scale issue's targets use (thread-CPU ratios, the steadier on a shared
+    # machine): PPOCLoss <= 1.3x ClipPPOLoss, OptionGAE <= 1.2x GAE, executor <= 1.5x at B = 64
+    summary |= {
+        "ppoc_loss_ratio": summary["ratios_cpu"]["ppoc_loss"],
+        "option_gae_ratio": summary["ratios_cpu"]["option_gae"],
+        "executor_ratio_b64": summary["ratios_cpu"]["executor_b64"],
     }
     if args.json:
         print(json.dumps(summary))

@@ -23,3 +23,6 @@ def test_benchmark_quick_json_reports_every_ratio(capsys):
     assert all(isinstance(v, float) for v in printed["ratios"].values())
     assert set(printed["repeats"].values()) == {1}
     assert {"threads", "options", "torch", "load_average_1min_at_start"} <= set(printed)
+    assert printed["ppoc_loss_ratio"] == printed["ratios_cpu"]["ppoc_loss"]
+    assert printed["executor_ratio_b64"] == printed["ratios_cpu"]["executor_b64"]
+    assert printed["option_gae_ratio"] == printed["ratios_cpu"]["option_gae"]
