@@ -465,32 +465,22 @@ def plot(found: dict[str, dict[int, Any]], metrics: dict[str, Any], budget: int,
     centres = (DISTANCE_BINS[:-1] + DISTANCE_BINS[1:]) / 2
     for name in names:
         runs = [r for r in found[name].values() if r["complete"]]
-        if not any(len(r["kf_usage"]) > 1 for r in runs):
-            continue  # K_f never varies: nothing to draw
-        profiles = [r["kf_by_distance"] for r in runs]
-        for k, profile in enumerate(profiles):
+        for k, run in enumerate(runs):
+            constant = len(run["kf_usage"]) == 1  # (dashed: K_f never varied in this run)
             ax.plot(
                 centres,
-                profile,
-                ".-",
+                run["kf_by_distance"],
+                "--" if constant else ".-",
                 color=colors[name],
                 alpha=0.6,
                 label=metrics[name]["label"] if k == 0 else None,
             )
     if ax.lines:
         ax.legend(fontsize=8)
-    else:
-        ax.text(
-            0.5,
-            0.5,
-            "K_f never varied in an evaluated run",
-            ha="center",
-            color="grey",
-            transform=ax.transAxes,
-        )
     ax.set(
         xlabel="distance to the goal rho_g (m)",
-        ylabel="mean K_f applied",
+        ylabel="mean K_f applied (dashed: constant)",
+        ylim=(KF_BINS[0], KF_BINS[-1] + 0.01),
         title="(c) two-phase? K_f against distance (top level, one line per seed)",
     )
     ax = axes[1, 1]
