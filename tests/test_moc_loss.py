@@ -7,13 +7,12 @@ import math
 import numpy as np
 import pytest
 import torch
+from option_batches import torchrl_clip_ppo
 from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
 from test_modules_tabular import one_hot, set_option_table, set_state_table
 from torchrl.data import Bounded, Categorical, Unbounded
 from torchrl.envs import GymEnv, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import ClipPPOLoss
 
 from optionrl import make_option_transforms
 from optionrl.modules import build_option_agent
@@ -128,19 +127,7 @@ def test_single_option_moc_equals_ppoc_and_torchrl_clip_ppo(distribution, normal
         keys.remove("loss_entropy")
     _assert_same_terms_and_grads(agent, ours, ppoc, keys)
 
-    critic = TensorDictModule(
-        agent.critic.module, in_keys=["observation"], out_keys=["state_value"]
-    )
-    theirs = ClipPPOLoss(
-        agent.policy,
-        critic,
-        clip_epsilon=0.2,
-        entropy_bonus=entropy,
-        entropy_coeff=0.01,
-        critic_coeff=1.0,
-        normalize_advantage=normalize_advantage,
-        functional=False,
-    )(flat)
+    theirs = torchrl_clip_ppo(agent, entropy, normalize_advantage)(flat)
     for key in ["loss_objective", "loss_critic"] + (["loss_entropy"] if entropy else []):
         torch.testing.assert_close(ours[key], theirs[key], rtol=1e-6, atol=1e-7, msg=key)
     for key in ["loss_termination", "loss_option_policy", "loss_option_entropy"]:
