@@ -9,7 +9,7 @@ run side by side (e.g. PPOC next to the PPO ablation):
 (c) for option runs, the health of the options: the entropy of the option usage per batch (nats;
     log K when K options share the steps evenly, 0 when one takes them all) and the mean option
     duration, with the batches flagged ``option_degenerate`` (one option above 95% of the steps
-    or options shorter than 2 steps, outside fixed-option stages) marked,
+    or options shorter than 2 steps) marked; batches of a fixed-option stage are left out,
 
 with the stage switch of a staged run (paper: K_f freed at ~3857 episodes) marked by a dashed
 line. ``metrics.json`` holds, per run, the final level, tasks and frames, the episode at which
@@ -61,8 +61,15 @@ def load_run(run_dir: Path) -> dict[str, np.ndarray]:
             "option_usage_entropy",
             "option_duration",
             "option_degenerate",
+            "option_forced",
         )
     }
+    # a batch collected with the option fixed by the stage says nothing about the options'
+    # health: left out of panel (c) and the summary (logs from before the flag: none forced)
+    forced = series.pop("option_forced") == 1.0
+    for name in ("option_usage_entropy", "option_duration", "option_degenerate"):
+        series[name] = np.where(forced, np.nan, series[name])
+    series["options_forced_throughout"] = np.array(forced.all() and forced.size > 0)
     series["frames"] = frames
     series["reward_per_step"] = series["episode_return"] / series["episode_length"]
     return series
@@ -84,6 +91,7 @@ def stage_switches(tasks: np.ndarray, stage: np.ndarray) -> list[dict[str, float
 
 
 def has_options(s: dict[str, np.ndarray]) -> bool:
+    """Whether the run has option health to show (batches whose option was not fixed)."""
     return bool(np.isfinite(s["option_usage_entropy"]).any())
 
 
@@ -91,6 +99,16 @@ def plot_option_health(ax: plt.Axes, runs: dict[str, dict[str, np.ndarray]]) -> 
     """(c): usage entropy (solid) and mean option duration (dotted, right axis) per batch;
     degenerate batches marked with crosses on the entropy curve."""
     ax_duration = ax.twinx()
+    fixed = [label for label, s in runs.items() if bool(s["options_forced_throughout"])]
+    if fixed:
+        ax.text(
+            0.5,
+            0.5,
+            f"{', '.join(fixed)}: the option was fixed by the stage in every batch",
+            ha="center",
+            color="grey",
+            transform=ax.transAxes,
+        )
     for i, (label, s) in enumerate(runs.items()):
         if not has_options(s):
             continue

@@ -28,6 +28,8 @@ def test_training_curves_from_logs(tmp_path):
     )
     _write_scalar(run, "option_duration", list(zip(frames, [3.0, 5.0, 80.0, 90.0], strict=True)))
     _write_scalar(run, "option_degenerate", list(zip(frames, [0, 0, 0, 1], strict=True)))
+    # the first batch's option was fixed by the stage: it is left out of the option health
+    _write_scalar(run, "option_forced", list(zip(frames, [1, 0, 0, 0], strict=True)))
     flat = tmp_path / "flat"  # a flat PPO run: no option logs, no panel (c) entries
     for name in ("task_count", "task_level", "stage", "episode_return", "episode_length"):
         source = run / "logs" / "optionrl" / "scalars" / f"{name}.csv"
@@ -60,5 +62,5 @@ def test_training_curves_from_logs(tmp_path):
     assert metrics["final_reward_per_step"] == 0.9
     assert metrics["final_option_usage_entropy"] == 0.05
     assert metrics["final_option_duration"] == 90.0
-    assert metrics["degenerate_batch_fraction"] == 0.25
+    assert metrics["degenerate_batch_fraction"] == 1 / 3  # 1 of the 3 batches not forced
     assert (out / "training_curves.png").stat().st_size > 10_000

@@ -106,7 +106,9 @@ def test_option_health_warns_after_patience_degenerate_batches(caplog):
         health.update(collapsed)
         assert len(caplog.records) == 1  # warned once per streak
         assert health.update(healthy)["option_degenerate"] == 0.0 and health.streak == 0
-        assert health.update(collapsed, forced=True)["option_degenerate"] == 0.0  # fixed stage
+        forced = health.update(collapsed, forced=True)  # a fixed-option stage: not judged
+        assert forced == {"option_degenerate": 0.0, "option_forced": 1.0}
+        assert health.update(healthy)["option_forced"] == 0.0
         for _ in range(3):
             health.update(collapsed)
         assert len(caplog.records) == 2

@@ -75,9 +75,10 @@ class OptionHealth:
     option duration below ``min_duration`` steps (options that switch every step).
 
     :meth:`update` takes one batch's :func:`option_stats` and returns ``option_degenerate``
-    (1.0 or 0.0) for that batch; after ``patience`` degenerate batches in a row it logs one
-    warning naming the cause (again only after a healthy batch). Batches where the behaviour
-    is forced (a stage with a fixed option) are not judged.
+    (1.0 or 0.0) and ``option_forced`` (1.0 when the stage fixed the option, so the batch
+    says nothing about the options' health) for that batch; after ``patience`` degenerate
+    batches in a row it logs one warning naming the cause (again only after a healthy batch).
+    Batches where the behaviour is forced (a stage with a fixed option) are not judged.
 
     Examples:
         >>> health = OptionHealth(patience=2)
@@ -119,4 +120,4 @@ class OptionHealth:
                 self.streak,
                 "; ".join(causes),
             )
-        return {"option_degenerate": float(bool(causes))}
+        return {"option_degenerate": float(bool(causes)), "option_forced": float(forced)}
