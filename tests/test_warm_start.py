@@ -12,7 +12,7 @@ from optionrl.apps.experiment import build_experiment
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.task_hooks import collect_task_state
-from optionrl.train.trainer import WARM_START_SECTIONS, Trainer
+from optionrl.train.trainer import WARM_START_SECTIONS
 
 PENDULUM = [
     "env=gym",
@@ -48,15 +48,7 @@ def source(tmp_path_factory):
 def fresh_trainer(run_dir, *overrides):
     cfg = compose_config([*PENDULUM, *OPTIONS, f"run_dir={run_dir}", *overrides])
     experiment = build_experiment(cfg)
-    trainer = Trainer(
-        experiment.env,
-        experiment.algorithm,
-        experiment.schedule,
-        experiment.settings,
-        run_dir=run_dir,
-        compat=experiment.compat,
-    )
-    return experiment, trainer
+    return experiment, experiment.trainer(run_dir)
 
 
 def test_a_warm_start_takes_the_weights_and_statistics_and_nothing_else(source, tmp_path):

@@ -28,7 +28,7 @@ from optionrl.train.algorithms import (
 )
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.task_hooks import restore_task_state
-from optionrl.train.trainer import TrainSettings
+from optionrl.train.trainer import Trainer, TrainSettings
 
 #: The eval env's seed is the run's seed plus this (its episodes differ from training's).
 EVAL_SEED_OFFSET = 10_000
@@ -69,6 +69,21 @@ class Experiment:
     settings: TrainSettings
     options: OptionTable | None
     compat: dict[str, Any]
+
+    def trainer(self, run_dir: str | Path, **kwargs: Any) -> Trainer:
+        """A :class:`~optionrl.train.trainer.Trainer` of this experiment's env, eval env,
+        algorithm, schedule, settings and compatibility record, writing to ``run_dir``;
+        ``kwargs`` (``logger``, ``config``, ``overrides``) go to the trainer."""
+        return Trainer(
+            self.env,
+            self.algorithm,
+            self.schedule,
+            self.settings,
+            run_dir=run_dir,
+            eval_env=self.eval_env,
+            compat=self.compat,
+            **kwargs,
+        )
 
     def close(self) -> None:
         for env in (self.env, self.eval_env):

@@ -40,7 +40,7 @@ from optionrl.apps.resume import check_resume_config, checkpoint_to_resume, merg
 from optionrl.apps.schema import ConfigError, check_ranges, register_schemas
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.loggers import make_logger
-from optionrl.train.trainer import CHECKPOINT_SECTIONS, WARM_START_SECTIONS, Trainer
+from optionrl.train.trainer import CHECKPOINT_SECTIONS, WARM_START_SECTIONS
 
 CONFIG_MODULE = "optionrl.conf"
 register_schemas()
@@ -112,17 +112,11 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, fl
     if state is not None and state["config"]["logger"]["backend"] == cfg.logger.backend:
         logger_state = state.get("logger")
     logger = make_logger(cfg.logger, run_dir, logger_state)
-    trainer = Trainer(
-        experiment.env,
-        experiment.algorithm,
-        experiment.schedule,
-        experiment.settings,
-        run_dir=run_dir,
-        eval_env=experiment.eval_env,
+    trainer = experiment.trainer(
+        run_dir,
         logger=logger,
         config=OmegaConf.to_container(cfg, resolve=True),
         overrides=None if overrides is None else list(overrides),
-        compat=experiment.compat,
     )
     try:
         if state is not None:
