@@ -220,16 +220,16 @@ def own_cpu_seconds() -> float:
 
 
 def _experiment_env(experiment: str, num_envs: int, physics_threads: int):
-    """The experiment's env factory (``env.factory``) with ``num_envs`` envs, no trainer."""
-    from hydra.utils import instantiate
-
+    """The experiment's env with ``num_envs`` envs as the trainer builds it (batching, env
+    transforms, normalisation), without the option transforms and the trainer."""
+    from optionrl.apps.builders import build_env
     from optionrl.apps.train import compose_config
 
     overrides = [f"experiment={experiment}", f"env.num_envs={num_envs}"]
     cfg = compose_config(overrides)
     if "physics_threads" in cfg.env.factory:
         cfg = compose_config([*overrides, f"env.factory.physics_threads={physics_threads}"])
-    return instantiate(cfg.env.factory)
+    return build_env(cfg.env, n_options=None, seed=0)
 
 
 def _env_steps(experiment, num_envs, physics_threads, steps, seed, barrier=None, out=None):
