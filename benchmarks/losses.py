@@ -6,6 +6,14 @@ actor alone (the same-size TorchRL ``ProbabilisticTensorDictSequential``); Optio
 ``GAE`` on a [8, 512] rollout; PPOCLoss forward + backward vs ``ClipPPOLoss`` on a minibatch
 of 256.
 
+An executor step runs three networks (termination, policy over options, intra-option actor)
+where the flat actor runs one, and PPOCLoss trains four where ``ClipPPOLoss`` trains two. Two
+more pairs separate that cost from the option machinery's own: ``executor_vs_networks_b64``
+times the executor against the actor plus one forward pass of the termination and option-policy
+networks on the same batch, ``ppoc_loss_vs_networks`` PPOCLoss against ``ClipPPOLoss`` plus a
+forward and backward pass of those two networks (their outputs summed) on the same minibatch.
+A ratio near 1 there means the rest of the gap is the networks themselves.
+
 Each pair is timed side by side: the two calls alternate (in alternating order) for
 ``--repeats`` rounds (``--repeats // 5 + 1`` for the advantage), after warm-up calls, and each
 time is the median over the rounds. Every call is timed on two clocks: wall time and the
@@ -46,7 +54,14 @@ from optionrl.modules import build_option_agent
 from optionrl.objectives.ppoc import PPOCLoss
 from optionrl.objectives.value import OptionGAE
 
-BENCHMARKS: tuple[str, ...] = ("executor_b1", "executor_b64", "option_gae", "ppoc_loss")
+BENCHMARKS: tuple[str, ...] = (
+    "executor_b1",
+    "executor_b64",
+    "option_gae",
+    "ppoc_loss",
+    "executor_vs_networks_b64",
+    "ppoc_loss_vs_networks",
+)
 
 
 def time_pair(
@@ -100,7 +115,7 @@ def _rollout(agent, obs_dim: int, batch: int, steps: int) -> TensorDict:
 def run(
     obs_dim: int, act_dim: int, n_options: int, repeats: int, warmup: int
 ) -> dict[str, dict[str, float]]:
-    """{benchmark: time_pair(...)} for the four ``BENCHMARKS``."""
+    """{benchmark: time_pair(...)} for every one of ``BENCHMARKS``."""
     torch.manual_seed(0)
     agent = build_option_agent(obs_dim, Bounded(-1.0, 1.0, shape=(act_dim,)), n_options)
     value_net = TensorDictModule(
@@ -122,6 +137,16 @@ def run(
                 agent.policy(td.clone())
 
         results[f"executor_b{batch}"] = time_pair(executor_step, actor_step, repeats, warmup)
+
+    obs, prev = [td["observation"]], td["prev_option"]  # the B = 64 step
+
+    def three_networks():
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            agent.termination.prob(obs, prev)
+            agent.option_policy.dist(obs)
+            agent.policy(td.clone())
+
+    results["executor_vs_networks_b64"] = time_pair(executor_step, three_networks, repeats, warmup)
 
     rollout = _rollout(agent, obs_dim, 8, 512)
     ours = OptionGAE.from_agent(agent, gamma=0.99, lmbda=0.95)
@@ -149,6 +174,19 @@ def run(
     results["ppoc_loss"] = time_pair(
         lambda: step(ppoc, minibatch), lambda: step(clip, clip_batch), repeats, warmup
     )
+    batch_obs = [minibatch["observation"]]
+    batch_prev = minibatch["prev_option"]
+
+    def clip_and_two_networks():
+        out = clip(clip_batch)
+        agent.zero_grad()
+        extra = agent.termination.prob(batch_obs, batch_prev).sum()
+        extra = extra + agent.option_policy.dist(batch_obs).logits.sum()
+        (sum(v for k, v in out.items() if k.startswith("loss_")) + extra).backward()
+
+    results["ppoc_loss_vs_networks"] = time_pair(
+        lambda: step(ppoc, minibatch), clip_and_two_networks, repeats, warmup
+    )
     return results
 
 
@@ -158,6 +196,18 @@ def _print_text(results: dict[str, dict[str, float]]) -> None:
         "executor_b64": ("executor step  B= 64", "intra-option actor alone", "us", 1.0),
         "option_gae": ("advantage [8, 512]: OptionGAE", "TorchRL GAE", "ms", 1e3),
         "ppoc_loss": ("loss fwd+bwd [256]: PPOCLoss", "ClipPPOLoss", "ms", 1e3),
+        "executor_vs_networks_b64": (
+            "executor step  B= 64",
+            "actor + termination + option-policy nets",
+            "us",
+            1.0,
+        ),
+        "ppoc_loss_vs_networks": (
+            "loss fwd+bwd [256]: PPOCLoss",
+            "ClipPPOLoss + termination + option-policy nets",
+            "ms",
+            1e3,
+        ),
     }
     for name, (ours, theirs, unit, scale) in labels.items():
         r = results[name]
