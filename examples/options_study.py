@@ -16,8 +16,9 @@ that reached the budget, from ``checkpoints/last.pt``, deterministic, domain ran
 4 snakes, :data:`EVAL_STEPS` control steps per level as ``optionrl-eval scenario=fixed_goals``:
 
 - ``success_top`` / ``time_to_goal_top_s`` / ``speed_mps``: the top curriculum level;
-- ``success_tight``: the top level's goals with the reach radius :data:`TIGHT_RADIUS` m, beyond
-  the curriculum, where precision near the goal matters;
+- ``success_tight``: goals drawn as the top level's (with their own evaluation seed) and the
+  reach radius :data:`TIGHT_RADIUS` m, beyond the curriculum, where precision near the goal
+  matters;
 - ``two_phase_spearman``: Spearman's rank correlation between the distance to the goal rho_g and
   the K_f the CPG ran at, over every step of every snake of the top-level evaluation (the paper
   predicts > 0: large K_f far away); undefined (null) when K_f never varies;
@@ -187,31 +188,34 @@ def option_record(run_dir: Path, switch: int | None, frames: int) -> dict[str, A
     """How the options behaved once free, from the training logs (empty for a flat method):
 
     - ``collapse_after_switch``: frames from the stage switch to the first batch from which on
-      one option runs more than :data:`COLLAPSED_SHARE` of the steps in every batch (the
-      diagnostics' degenerate-usage threshold); None if the options never switched or never
-      stayed collapsed;
+      one and the same option runs more than :data:`COLLAPSED_SHARE` of the steps in every batch
+      (the diagnostics' degenerate-usage threshold), counted to that batch's logged frame (the
+      frame count after it); None if the options never switched or never stayed collapsed;
     - ``top_option_share_final`` / ``option_duration_final``: the largest option's share of the
-      steps and the mean option duration (steps), averaged over the batches of the last
-      :data:`FINAL_FRACTION` of the frames."""
+      steps and the mean option duration (steps), averaged over the batches collected with the
+      options free (after the switch) within the last :data:`FINAL_FRACTION` of the frames;
+      None if there are none (the options never switched, or too late)."""
     usage = sorted((run_dir / "logs" / "optionrl" / "scalars" / "option_usage").glob("*.csv"))
     if not usage:
         return {}
-    shares = [scalar_rows(run_dir, f"option_usage/{path.stem}") for path in usage]
-    steps, top = shares[0][:, 0], np.max([rows[:, 1] for rows in shares], axis=0)
+    if switch is None:
+        return dict.fromkeys(
+            ("collapse_after_switch", "top_option_share_final", "option_duration_final")
+        )
+    shares = np.array([scalar_rows(run_dir, f"option_usage/{path.stem}")[:, 1] for path in usage])
+    steps = scalar_rows(run_dir, f"option_usage/{usage[0].stem}")[:, 0]
+    top, dominant = shares.max(axis=0), shares.argmax(axis=0)
+    free = steps > switch  # (the batch that switched was collected before it)
+    collapsed = (top > COLLAPSED_SHARE) & (dominant == dominant[-1])
+    spread = np.flatnonzero(free & ~collapsed)
+    after = steps[free] if not spread.size else steps[spread[-1] + 1 :]
+    final = free & (steps > (1 - FINAL_FRACTION) * frames)
     duration = scalar_rows(run_dir, "option_duration")
-    late = steps > (1 - FINAL_FRACTION) * frames
-    collapse = None
-    if switch is not None:
-        free = steps > switch  # (the batch that switched was collected before it)
-        spread = np.flatnonzero(free & (top <= COLLAPSED_SHARE))
-        after = steps[free] if not spread.size else steps[steps > steps[spread[-1]]]
-        collapse = int(after[0] - switch) if after.size else None
+    final_duration = duration[np.isin(duration[:, 0], steps[final]), 1]
     return {
-        "collapse_after_switch": collapse,
-        "top_option_share_final": float(top[late].mean()),
-        "option_duration_final": float(
-            duration[duration[:, 0] > (1 - FINAL_FRACTION) * frames, 1].mean()
-        ),
+        "collapse_after_switch": int(after[0] - switch) if after.size else None,
+        "top_option_share_final": float(top[final].mean()) if final.any() else None,
+        "option_duration_final": float(final_duration.mean()) if final_duration.size else None,
     }
 
 
@@ -382,6 +386,9 @@ def collect(root: Path, budget: int, steps: int, rhythm_steps: int) -> dict[str,
     found: dict[str, dict[int, Any]] = {}
     for name in METHODS:
         for run_dir in sorted((root / name).glob("seed=*"), key=seed_of):
+            if seed_of(run_dir) not in SEEDS:
+                print(f"skipping {run_dir}: the protocol's seeds are {list(SEEDS)}", flush=True)
+                continue
             run = training_record(run_dir, budget)
             if run["complete"]:
                 print(f"evaluating {run_dir}", flush=True)
@@ -565,47 +572,60 @@ def verdicts(metrics: dict[str, Any], seeds_needed: int = len(SEEDS)) -> dict[st
     - ``options_help``: the arm's frames-to-top interval lies below every baseline's (its high
       end under their low ends) **or** its tight-radius success interval lies above every
       baseline's;
-    - ``two_phase``: the arm's Spearman(rho_g, K_f) interval lies above 0 (false where K_f
-      never varied: the Spearman is then undefined).
+    - ``two_phase``: the arm's Spearman(rho_g, K_f) interval lies above 0; a seed whose K_f
+      never varied (the Spearman is then undefined) is not two-phase, so the verdict is then
+      ``"not reproduced"`` whatever the other seeds show.
 
-    A verdict is ``"pending"`` until the arm and each baseline have ``seeds_needed`` complete
-    seeds; otherwise ``"yes"`` or ``"not reproduced"``, with the intervals it was decided on."""
+    ``options_help`` is ``"pending"`` until the arm and each baseline have ``seeds_needed``
+    complete seeds, each with a value of both metrics; ``two_phase`` until the arm alone has
+    them. Otherwise ``"yes"`` or ``"not reproduced"``, with the intervals it was decided on."""
     out: dict[str, Any] = {}
     for arm, baselines in VERDICT_ARMS.items():
         names = (arm, *baselines)
         seeds = {n: metrics[n]["seeds"] if n in metrics else 0 for n in names}
         entry: dict[str, Any] = {"baselines": list(baselines), "seeds": seeds}
-        if min(seeds.values()) < seeds_needed:
-            entry |= {"options_help": "pending", "two_phase": "pending"}
-            out[arm] = entry
+        if seeds[arm] < seeds_needed:
+            out[arm] = entry | {"options_help": "pending", "two_phase": "pending"}
             continue
-        m, base = metrics[arm], [metrics[b] for b in baselines]
-        own_frames, own_tight = _interval(m, "frames_to_top"), _interval(m, "success_tight")
-        faster = own_frames is not None and all(
-            (b_frames := _interval(b, "frames_to_top")) is not None and own_frames[1] < b_frames[0]
-            for b in base
-        )
-        precise = own_tight is not None and all(
-            (b_tight := _interval(b, "success_tight")) is not None and own_tight[0] > b_tight[1]
-            for b in base
-        )
+        m = metrics[arm]
         spearman = _interval(m, "two_phase_spearman")
+        two_phase = _every_seed_defined(m, "two_phase_spearman") and spearman is not None
         entry |= {
+            "two_phase": "yes" if two_phase and spearman[0] > 0 else "not reproduced",
+            "intervals": {"two_phase_spearman": spearman},
+        }
+        ready = all(
+            seeds[n] >= seeds_needed
+            and _every_seed_defined(metrics[n], "frames_to_top")
+            and _every_seed_defined(metrics[n], "success_tight")
+            for n in names
+        )
+        if not ready:
+            out[arm] = entry | {"options_help": "pending"}
+            continue
+        base = [metrics[b] for b in baselines]
+        own_frames, own_tight = _interval(m, "frames_to_top"), _interval(m, "success_tight")
+        faster = all(own_frames[1] < _interval(b, "frames_to_top")[0] for b in base)
+        precise = all(own_tight[0] > _interval(b, "success_tight")[1] for b in base)
+        entry["intervals"] |= {
+            n: {
+                "frames_to_top": _interval(metrics[n], "frames_to_top"),
+                "success_tight": _interval(metrics[n], "success_tight"),
+            }
+            for n in names
+        }
+        out[arm] = entry | {
             "faster": faster,
             "more_precise": precise,
             "options_help": "yes" if faster or precise else "not reproduced",
-            "two_phase": "yes" if spearman is not None and spearman[0] > 0 else "not reproduced",
-            "intervals": {
-                n: {
-                    "frames_to_top": _interval(metrics[n], "frames_to_top"),
-                    "success_tight": _interval(metrics[n], "success_tight"),
-                }
-                for n in names
-            }
-            | {"two_phase_spearman": spearman},
         }
-        out[arm] = entry
     return out
+
+
+def _every_seed_defined(m: dict[str, Any], key: str) -> bool:
+    """Whether every seed of ``m`` has a finite ``key`` (and so its interval is defined)."""
+    per_seed = m[key]["per_seed"]
+    return bool(per_seed) and all(v is not None and np.isfinite(v) for v in per_seed)
 
 
 def verdict_lines(found: dict[str, Any]) -> str:

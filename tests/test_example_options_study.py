@@ -68,9 +68,38 @@ def test_the_option_record_finds_when_the_freed_options_collapse_for_good(study,
     # spread in the last batch: it never stayed collapsed
     _write_scalar(run, "option_usage/0", [(s, 0.5) for s in steps])
     assert study.training_record(run, budget=10_000)["collapse_after_switch"] is None
+    # above 95% in every batch from 7 on, but option 0 in 7-8 and option 1 in 9-10: collapsed
+    # to one option only from 9
+    top = [1.0, 1.0, 0.5, 0.6, 0.97, 0.9, 0.96, 0.99, 0.02, 0.0]
+    _write_scalar(run, "option_usage/0", list(zip(steps, top, strict=True)))
+    _write_scalar(run, "option_usage/1", [(s, 1 - t) for s, t in zip(steps, top, strict=True)])
+    assert study.training_record(run, budget=10_000)["collapse_after_switch"] == 9000 - 2000
+    # collapsed from the first free batch on (batch 3)
+    _write_scalar(run, "option_usage/0", [(s, 1.0) for s in steps])
+    _write_scalar(run, "option_usage/1", [(s, 0.0) for s in steps])
+    assert study.training_record(run, budget=10_000)["collapse_after_switch"] == 3000 - 2000
     # a flat method has no option logs: nothing is added
     _write_training(tmp_path / "flat", passed_at=2000, switch_at=None)
     assert "collapse_after_switch" not in study.training_record(tmp_path / "flat", budget=4000)
+
+
+def test_the_final_option_statistics_count_free_batches_only(study, tmp_path):
+    """20 batches of 1000 frames: the last 10% are batches 19-20; the switch is logged with
+    batch 19 (collected with the option fixed), so only batch 20 has the options free."""
+    run = tmp_path / "late"
+    steps = [1000 * i for i in range(1, 21)]
+    _write_training(run, passed_at=2000, switch_at=19_000, frames=range(1, 21))
+    top = [1.0] * 18 + [0.5, 0.9]
+    _write_scalar(run, "option_usage/0", list(zip(steps, top, strict=True)))
+    _write_scalar(run, "option_usage/1", [(s, 1 - t) for s, t in zip(steps, top, strict=True)])
+    _write_scalar(run, "option_duration", [(s, float(s // 1000)) for s in steps])
+    record = study.training_record(run, budget=20_000)
+    assert record["top_option_share_final"] == 0.9 and record["option_duration_final"] == 20.0
+    # the options never free: nothing to say about how they behaved once free
+    _write_training(run, passed_at=2000, switch_at=None, frames=range(1, 21))
+    record = study.training_record(run, budget=20_000)
+    assert record["top_option_share_final"] is None and record["collapse_after_switch"] is None
+    assert record["option_duration_final"] is None
 
 
 def test_a_run_that_never_passes_is_censored_at_the_budget(study, tmp_path):
@@ -266,18 +295,29 @@ def test_kf_usage_counts_options_and_bins_a_continuous_kf(study):
     assert all(v == pytest.approx(1 / 6, abs=0.01) for v in usage.values())
 
 
-def _arm(seeds, frames, tight, spearman=(None, None)):
-    """A method's metrics entry as summarize_method writes it: intervals only."""
+def _arm(seeds, frames, tight, spearman=(None, None), undefined=()):
+    """A method's metrics entry as summarize_method writes it: intervals, and per-seed values
+    (the interval's midpoint; NaN for the metrics named in ``undefined`` on the last seed, or
+    for all seeds where the interval is undefined)."""
 
-    def interval(low_high):
+    def entry(key, low_high):
         low, high = low_high
-        return {"mean": None if low is None else (low + high) / 2, "ci_low": low, "ci_high": high}
+        mid = float("nan") if low is None else (low + high) / 2
+        per_seed = [mid] * seeds
+        if key in undefined:
+            per_seed[-1] = float("nan")
+        return {
+            "mean": None if low is None else mid,
+            "ci_low": low,
+            "ci_high": high,
+            "per_seed": per_seed,
+        }
 
     return {
         "seeds": seeds,
-        "frames_to_top": interval(frames),
-        "success_tight": interval(tight),
-        "two_phase_spearman": interval(spearman),
+        "frames_to_top": entry("frames_to_top", frames),
+        "success_tight": entry("success_tight", tight),
+        "two_phase_spearman": entry("two_phase_spearman", spearman),
     }
 
 
@@ -298,8 +338,40 @@ def test_the_decision_rules_need_every_seed_and_strictly_separated_intervals(stu
     metrics["ppoc"] = _arm(5, (200e3, 310e3), (0.96, 1.0))
     v = study.verdicts(metrics)["ppoc"]
     assert (v["options_help"], v["two_phase"]) == ("not reproduced", "not reproduced")
-    # fewer than 5 complete seeds on any side: pending, whatever the intervals say
+
+
+def test_touching_intervals_are_not_separated(study):
+    ppo, ppo_kf = _arm(5, (300e3, 400e3), (0.90, 0.95)), _arm(5, (350e3, 500e3), (0.85, 0.97))
+    # high end equal to a baseline's low end, low end equal to a baseline's high end, ci_low 0
+    metrics = {"ppoc": _arm(5, (200e3, 300e3), (0.97, 1.0), (0.0, 0.4)), "ppo": ppo}
+    metrics["ppo_kf"] = ppo_kf
+    v = study.verdicts(metrics)["ppoc"]
+    assert (v["faster"], v["more_precise"]) == (False, False)
+    assert (v["options_help"], v["two_phase"]) == ("not reproduced", "not reproduced")
+
+
+def test_a_seed_whose_kf_never_varied_is_not_two_phase(study):
+    # four seeds clearly two-phase, the fifth undefined: the verdict rests on all five
+    metrics = {"ppoc": _arm(5, (200e3, 290e3), (0.9, 0.99), (0.1, 0.4), ("two_phase_spearman",))}
+    assert study.verdicts(metrics)["ppoc"]["two_phase"] == "not reproduced"
+
+
+def test_verdicts_wait_for_the_seeds_they_compare(study):
+    ppoc = _arm(5, (200e3, 290e3), (0.9, 0.99), (0.1, 0.4))
+    metrics = {"ppoc": ppoc, "ppo": _arm(5, (300e3, 400e3), (0.90, 0.95))}
     metrics["ppo_kf"] = _arm(4, (350e3, 500e3), (0.85, 0.97))
+    v = study.verdicts(metrics)["ppoc"]
+    # a baseline short of 5 seeds: options_help waits, two-phase (the arm alone) does not
+    assert (v["options_help"], v["two_phase"]) == ("pending", "yes")
+    # a baseline seed without an evaluation: options_help waits too
+    metrics["ppo_kf"] = _arm(5, (350e3, 500e3), (0.85, 0.97), undefined=("success_tight",))
     assert study.verdicts(metrics)["ppoc"]["options_help"] == "pending"
+    # the arm short of 5 seeds: both wait
+    metrics["ppoc"] = _arm(4, (200e3, 290e3), (0.9, 0.99), (0.1, 0.4))
+    v = study.verdicts(metrics)["ppoc"]
+    assert (v["options_help"], v["two_phase"]) == ("pending", "pending")
     assert study.verdicts(metrics)["ppoc_rhythm"]["seeds"] == {"ppoc_rhythm": 0, "ppo_rhythm": 0}
-    assert "**pending**" in study.verdict_lines(study.verdicts(metrics))
+    line = next(
+        x for x in study.verdict_lines(study.verdicts(metrics)).splitlines() if "`ppoc` vs" in x
+    )
+    assert "options help: **pending**; two-phase: **pending**" in line
