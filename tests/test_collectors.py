@@ -22,6 +22,7 @@ from optionrl.apps.options import with_option_count
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.collectors import make_multi_collector, stop_signals_blocked, worker_seeds
+from optionrl.train.trainer import CLOCK_METRICS
 
 MULTI = ["collector.backend=multi", "collector.workers=2"]
 #: Four Rooms PPOC, 2 envs, 64 frames per batch, reset_at_each_iter=true
@@ -72,8 +73,8 @@ def test_resume_with_two_workers_is_bit_identical(tmp_path):
         assert_same(a[section], b[section], section)
     assert a["counters"]["frames"] == b["counters"]["frames"] == 256
     assert_same(
-        {k: v for k, v in a["metrics"].items() if k != "wall_time_min"},
-        {k: v for k, v in b["metrics"].items() if k != "wall_time_min"},
+        {k: v for k, v in a["metrics"].items() if k not in CLOCK_METRICS},
+        {k: v for k, v in b["metrics"].items() if k not in CLOCK_METRICS},
     )
 
 

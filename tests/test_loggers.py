@@ -8,6 +8,7 @@ import json
 import pytest
 
 from optionrl.apps.train import compose_config, run
+from optionrl.train.trainer import CLOCK_METRICS
 
 RUN = ["experiment=tiny", "eval.every=0", "total_frames=192"]
 
@@ -25,7 +26,7 @@ def csv_scalars(tmp_path_factory):
     return scalars
 
 
-def compare(written: dict[str, list[tuple[int, float]]], expected: dict, clock=("wall_time_min",)):
+def compare(written: dict[str, list[tuple[int, float]]], expected: dict, clock=CLOCK_METRICS):
     assert sorted(written) == sorted(expected)
     for name, rows in expected.items():
         assert [s for s, _ in written[name]] == [s for s, _ in rows], name

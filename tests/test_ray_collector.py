@@ -37,6 +37,7 @@ from optionrl.apps.schema import ConfigError, check_ranges  # noqa: E402
 from optionrl.apps.train import compose_config, run  # noqa: E402
 from optionrl.train.checkpoint import load_checkpoint  # noqa: E402
 from optionrl.train.ray_collector import make_ray_collector  # noqa: E402
+from optionrl.train.trainer import CLOCK_METRICS  # noqa: E402
 
 RAY = ["collector.backend=ray", "collector.workers=2"]
 #: Four Rooms PPOC, 2 envs, 64 frames per batch, reset_at_each_iter=true
@@ -92,7 +93,7 @@ def train(run_dir, *overrides):
 
 
 def without_clock(metrics):
-    return {k: v for k, v in metrics.items() if k != "wall_time_min"}
+    return {k: v for k, v in metrics.items() if k not in CLOCK_METRICS}
 
 
 SAME_SECTIONS = ("model", "optimizer", "schedule", "rng", "env_task_state", "collector_workers")

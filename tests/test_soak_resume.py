@@ -17,6 +17,7 @@ from state_compare import assert_same
 
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+from optionrl.train.trainer import CLOCK_METRICS
 
 RUN = [
     "experiment=tiny",  # Four Rooms PPOC, reset_at_each_iter=true, checkpoint every iteration
@@ -26,7 +27,6 @@ RUN = [
 ]
 KILLS = 4
 #: Logged values that measure the wall clock, not the run.
-CLOCK = ("wall_time_min",)
 
 
 def iteration(path) -> int:
@@ -87,5 +87,5 @@ def test_random_kills_then_resume_equal_an_uninterrupted_run(tmp_path):
     for name, rows in logs_a.items():
         steps = [step for step, _ in logs_b[name]]
         assert steps == [step for step, _ in rows], name  # each iteration exactly once
-        if name.removesuffix(".csv") not in CLOCK:
+        if name.removesuffix(".csv") not in CLOCK_METRICS:
             assert logs_b[name] == rows, name

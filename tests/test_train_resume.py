@@ -42,6 +42,11 @@ def test_tiny_run_writes_checkpoint_and_logs(tmp_path):
         assert key in metrics
     assert (tmp_path / "logs" / "optionrl" / "scalars" / "option_duration.csv").is_file()
     assert json.loads((tmp_path / "last_metrics.json").read_text())["stage"] == 0.0
+    # where the last batch's time went: waiting for the collector, then learning on it
+    collect, learn = metrics["time/collect_s"], metrics["time/learn_s"]
+    assert collect > 0 and learn > 0
+    assert metrics["frames_per_s"] == pytest.approx(64 / (collect + learn))
+    assert collect + learn < 60 * metrics["wall_time_min"]  # one of the two batches
 
 
 def test_max_minutes_and_stop_when_end_the_run_early(tmp_path):

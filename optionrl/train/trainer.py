@@ -55,6 +55,12 @@ from optionrl.train.task_hooks import (
 log = logging.getLogger(__name__)
 
 CHECKPOINT_SECTIONS = ("model", "optimizer", "schedule", "counters", "rng", "env_task_state")
+#: Logged metrics that measure the clock, not the run: they differ between two otherwise
+#: identical runs (and between a run and its resumed continuation). Per batch:
+#: ``time/collect_s`` (waiting for the collector's batch), ``time/learn_s`` (advantages and the
+#: epochs of updates), ``frames_per_s`` (the batch's frames over those two); ``wall_time_min``
+#: the run's training clock so far.
+CLOCK_METRICS = ("wall_time_min", "time/collect_s", "time/learn_s", "frames_per_s")
 #: What :meth:`Trainer.warm_start` reads of another run's checkpoint.
 WARM_START_SECTIONS = ("model", "compat", "algorithm", "env_task_state")
 
@@ -276,10 +282,18 @@ class Trainer:
         bar = tqdm(total=s.total_frames, initial=self.frames, disable=not s.progress_bar)
         start, start_wall_time, clock = self.iteration, self.wall_time, time.monotonic()
         shown: dict[str, str] = {}  # the progress bar's last finished return and task level
+        waiting_since = clock
         for batch in collector:
+            received = time.monotonic()
             self.iteration += 1
             self.frames += batch.numel()
             metrics = self.learn(batch)
+            learned = time.monotonic()
+            metrics |= {
+                "time/collect_s": received - waiting_since,
+                "time/learn_s": learned - received,
+                "frames_per_s": batch.numel() / (learned - waiting_since),
+            }
             metrics |= self.batch_metrics(batch)
             self.episodes += int(metrics.get("episodes", 0))
             if self.schedule.update(self.frames, self.episodes, metrics):
@@ -307,6 +321,7 @@ class Trainer:
                 self.save()
             if last:
                 break
+            waiting_since = time.monotonic()
         bar.close()
 
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
