@@ -67,6 +67,7 @@ from _runs import (
     scalar_rows,
     study_parser,
 )
+from matplotlib.ticker import FuncFormatter
 from omegaconf import OmegaConf
 from rhythm_analysis import record, run_metrics
 from scipy.stats import spearmanr
@@ -510,6 +511,9 @@ def plot(found: dict[str, dict[int, Any]], metrics: dict[str, Any], budget: int,
         title="(d) curriculum level during training (one line per seed)",
     )
     ax.legend(fontsize=8)
+    thousands = FuncFormatter(lambda x, _: f"{x / 1000:.0f}k")
+    for ax in (axes[0, 0], axes[1, 1]):
+        ax.xaxis.set_major_formatter(thousands)
     for ax in axes.ravel():
         ax.grid(alpha=0.3)
     save_figure(fig, path)
