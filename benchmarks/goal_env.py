@@ -29,9 +29,11 @@ training loop and each of :data:`ENV_SETUPS` for the env alone
 (the experiment's env with random actions; for ``multi``, 2 processes of ``B / 2`` envs each
 stepping at once), ``--repeats`` times interleaved (setup order rotated each round, every
 measurement in a fresh process) so that load from other jobs hits all setups alike; it prints the
-median frames/s and peak RSS (the process and its children) of each, the speedups over one core
-and loop/env at the same core count, and with ``--json`` one JSON object as the last line
-(``loop_fps_one_core``, ``loop_fps_all_cores``, ``env_fps_all_cores``, ...).
+median frames/s and peak RSS (the process and its children) of each, the speedups over one core,
+loop/env at the same core count and, per loop setup, how the last batch's time split between
+waiting for the collector and learning (``time/collect_s``, ``time/learn_s`` of the trainer's
+log), and with ``--json`` one JSON object as the last line (``loop_fps_one_core``,
+``loop_fps_all_cores``, ``env_fps_all_cores``, ``loop_collect_s/<setup>``, ...).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ from pathlib import Path
 
 import torch
 
-from benchmarks.trainer import frames_per_second
+from benchmarks.trainer import frames_per_second, train_briefly
 from optionrl.apps.train import compose_config
 from optionrl_envs.snake.config import PRESETS, SnakeConfig
 from optionrl_envs.tasks.evaluation import goal_env
@@ -279,22 +281,27 @@ def measure_setup(kind: str, setup: str, experiment: str, num_envs: int, amount:
     the training loop (``kind="loop"``, ``amount`` iterations) or of the env alone
     (``"env"``, ``amount`` steps) under ``setup``."""
     start = time.monotonic(), busy_cpu_seconds(), own_cpu_seconds()
+    split = {}
     with PeakRSS() as rss:
         if kind == "loop":
             overrides, torch_threads, _ = LOOP_SETUPS[setup]
             per_batch = int(compose_config([f"experiment={experiment}"]).collector.frames_per_batch)
-            fps = frames_per_second(
+            metrics = train_briefly(
                 experiment,
                 amount * per_batch,
                 threads=torch_threads,
                 overrides=[f"env.num_envs={num_envs}", *overrides],
             )
+            fps = amount * per_batch / (60 * metrics["wall_time_min"])
+            # the last batch's: steady state, past the collector's start-up
+            split = {"collect_s": metrics["time/collect_s"], "learn_s": metrics["time/learn_s"]}
         else:
             fps = env_fps(experiment, num_envs, amount, *ENV_SETUPS[setup])
     end = time.monotonic(), busy_cpu_seconds(), own_cpu_seconds()
     wall, busy, own = (b - a for a, b in zip(start, end, strict=True))
     # cores kept busy by other jobs meanwhile: the share of the machine this setup did not get
-    return {"fps": fps, "peak_rss_mb": rss.peak, "other_cores": max(busy - own, 0.0) / wall}
+    other = max(busy - own, 0.0) / wall
+    return {"fps": fps, "peak_rss_mb": rss.peak, "other_cores": other} | split
 
 
 def _measure_in_subprocess(*args) -> dict:
@@ -357,6 +364,9 @@ def compare_setups(
         out[f"{kind}_peak_rss_mb/{name}"] = max(v["peak_rss_mb"] for v in values)
         out[f"{kind}_fps_samples/{name}"] = [round(v["fps"], 1) for v in values]
         out[f"{kind}_other_cores/{name}"] = [round(v["other_cores"], 2) for v in values]
+        if kind == "loop":
+            for part in ("collect_s", "learn_s"):
+                out[f"loop_{part}/{name}"] = statistics.median(v[part] for v in values)
     for name in names:
         out[f"loop_speedup/{name}"] = out[f"loop_fps/{name}"] / out["loop_fps/one_core"]
         env_name = LOOP_SETUPS[name][2]
@@ -416,7 +426,9 @@ def main() -> None:
                 f"{result[f'loop_peak_rss_mb/{name}']:.0f} MiB)   env alone "
                 f"{result[f'env_fps/{LOOP_SETUPS[name][2]}']:6.0f} frames/s (peak RSS "
                 f"{result[f'env_peak_rss_mb/{LOOP_SETUPS[name][2]}']:.0f} MiB)   loop/env "
-                f"{result[f'loop_over_env/{name}']:.2f}"
+                f"{result[f'loop_over_env/{name}']:.2f}   last batch: collect "
+                f"{result[f'loop_collect_s/{name}']:.2f} s, learn "
+                f"{result[f'loop_learn_s/{name}']:.2f} s"
             )
         if args.json:
             print(json.dumps(result))

@@ -22,6 +22,15 @@ def frames_per_second(
 ) -> float:
     """Training frames per second of ``experiment`` over ``frames`` frames (collection and
     updates, no evaluation; the trainer's own loop clock, so building the env is not counted)."""
+    return frames / (60 * train_briefly(experiment, frames, threads, overrides)["wall_time_min"])
+
+
+def train_briefly(
+    experiment: str, frames: int, threads: int, overrides: Sequence[str] = ()
+) -> dict[str, float]:
+    """The last metrics of ``experiment`` trained for ``frames`` frames in a temporary run
+    directory (no evaluation, no logger): ``wall_time_min`` and the last batch's
+    ``time/collect_s`` / ``time/learn_s`` among them."""
     with tempfile.TemporaryDirectory() as run_dir:
         cfg = compose_config(
             [
@@ -35,8 +44,7 @@ def frames_per_second(
                 *overrides,
             ]
         )
-        metrics = run(cfg)
-    return frames / (60 * metrics["wall_time_min"])
+        return run(cfg)
 
 
 def main(argv: list[str] | None = None) -> dict:
