@@ -9,8 +9,8 @@ other jobs hits both alike) until the logged ``--stop-when`` metric reaches 1 (d
 are read back: the trainer's wall clock (``wall_time_min``: collection, learning and periodic
 evaluation, not the start-up), the frames it took, and the process's wall clock from start to
 exit. It prints one line per run, then per seed the ratio both-cores / one-core of the trainer's
-wall clock (the scale issue's target: at most 0.65), and with ``--json`` one JSON object as the
-last line.
+wall clock (the scale issue's target: at most 0.65; none for a seed where a run ran out of
+budget first), and with ``--json`` one JSON object as the last line.
 
 The two setups do not collect the same batches: with ``collector.backend=multi`` the workers'
 seeds derive from the run seed (``optionrl.train.collectors.worker_seeds``), so a seed's two
@@ -100,18 +100,23 @@ def measure(
                 f"{run['frames_per_s']:.0f} frames/s; process {run['process_minutes']:.1f} min)",
                 flush=True,
             )
-    ratios = {
-        seed: by_setup["both_cores"]["trainer_minutes"] / by_setup["one_core"]["trainer_minutes"]
-        for seed, by_setup in runs.items()
-    }
+    ratios: dict[str, float | None] = {}
+    for seed, by_setup in runs.items():
+        one, both = by_setup["one_core"], by_setup["both_cores"]
+        # a run that ran out of budget has no time to the top
+        reached = one["reached"] and both["reached"]
+        ratios[seed] = (
+            round(both["trainer_minutes"] / one["trainer_minutes"], 3) if reached else None
+        )
+    reached = [r for r in ratios.values() if r is not None]
     return {
         "experiment": experiment,
         "stop_when": stop_when,
         "total_frames": total_frames,
         "cpu_count": os.cpu_count(),
         "runs": runs,
-        "both_over_one_core": {s: round(r, 3) for s, r in ratios.items()},
-        "both_over_one_core_median": round(statistics.median(ratios.values()), 3),
+        "both_over_one_core": ratios,
+        "both_over_one_core_median": round(statistics.median(reached), 3) if reached else None,
     }
 
 
@@ -130,8 +135,10 @@ def main(argv: list[str] | None = None) -> dict:
     )
     result["load_average_1min_at_start"] = load  # (before the first run)
     for seed, ratio in result["both_over_one_core"].items():
-        print(f"seed {seed}: both cores / one core = {ratio:.2f} of the trainer's wall clock")
-    print(f"median {result['both_over_one_core_median']:.2f} (target <= 0.65)")
+        told = "a run did not reach the top" if ratio is None else f"{ratio:.2f}"
+        print(f"seed {seed}: both cores / one core = {told} (the trainer's wall clock)")
+    median = result["both_over_one_core_median"]
+    print(f"median {'-' if median is None else f'{median:.2f}'} (target <= 0.65)")
     if args.json:
         print(json.dumps(result))
     return result

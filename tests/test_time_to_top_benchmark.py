@@ -24,6 +24,17 @@ def test_setups_alternate_per_seed_and_the_ratio_is_both_over_one(monkeypatch):
     assert result["runs"]["0"]["one_core"]["frames_per_s"] == 1200 / 600
 
 
+def test_a_run_out_of_budget_has_no_ratio(monkeypatch):
+    def fake_run(experiment, seed, overrides, stop_when, total_frames, max_minutes):
+        reached = seed == 0 or not overrides  # seed 1 on both cores runs out of budget
+        return {"trainer_minutes": 5.0, "frames": 100, "reached": reached, "process_minutes": 6}
+
+    monkeypatch.setattr(benchmark, "time_run", fake_run)
+    result = benchmark.measure("snake_ppoc", [0, 1], "task_passed_final", 614_400, 60.0)
+    assert result["both_over_one_core"] == {"0": 1.0, "1": None}
+    assert result["both_over_one_core_median"] == 1.0
+
+
 @pytest.mark.slow
 def test_one_real_run_per_setup_reads_the_trainers_records(capsys):
     # snake_quick for one 4096-frame batch: far from the top level, so the budget ends it
