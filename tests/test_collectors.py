@@ -107,9 +107,10 @@ def test_workers_follow_the_policy_stage_and_weights(tmp_path):
         executor.fixed_option = 1  # a plain attribute: no weight carries it
         assert (next(batches).get("option") == 1).all()
         executor.fixed_option = None
+        noise = torch.Generator().manual_seed(0)  # not the global RNG other tests leave behind
         with torch.no_grad():
             for p in policy.parameters():
-                p.add_(0.5 * torch.randn_like(p))
+                p.add_(0.5 * torch.randn(p.shape, generator=noise))
         batch = next(batches)
         assert batch.shape == (2, 32) and batch.names == [None, "time"]
         assert (batch.get("option") == 0).any() and (batch.get("option") == 1).any()

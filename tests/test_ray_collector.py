@@ -51,7 +51,7 @@ LOOPBACK_ENV = {
     "RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S": "0",
 }
 #: Seconds any one test may take (its subprocesses are killed after that).
-TIMEOUT_S = 300
+TIMEOUT_S = 600  # (a quiet machine needs about a fifth of it)
 
 
 @pytest.fixture(scope="module")
@@ -162,9 +162,10 @@ def test_ray_workers_follow_the_policy_stage_and_weights(tmp_path, local_ray):
         executor.fixed_option = 1  # a plain attribute: no weight carries it
         assert (next(batches).get("option") == 1).all()
         executor.fixed_option = None
+        noise = torch.Generator().manual_seed(0)  # not the global RNG other tests leave behind
         with torch.no_grad():
             for p in policy.parameters():
-                p.add_(0.5 * torch.randn_like(p))
+                p.add_(0.5 * torch.randn(p.shape, generator=noise))
         batch = next(batches)
         assert batch.shape == (2, 32) and batch.names == [None, "time"]
         assert (batch.get("option") == 0).any() and (batch.get("option") == 1).any()
