@@ -203,8 +203,8 @@ def option_record(run_dir: Path, switch: int | None, frames: int) -> dict[str, A
         return dict.fromkeys(
             ("collapse_after_switch", "top_option_share_final", "option_duration_final")
         )
-    shares = np.array([scalar_rows(run_dir, f"option_usage/{path.stem}")[:, 1] for path in usage])
-    steps = scalar_rows(run_dir, f"option_usage/{usage[0].stem}")[:, 0]
+    rows = np.array([scalar_rows(run_dir, f"option_usage/{path.stem}") for path in usage])
+    steps, shares = rows[0, :, 0], rows[:, :, 1]
     top, dominant = shares.max(axis=0), shares.argmax(axis=0)
     free = steps > switch  # (the batch that switched was collected before it)
     collapsed = (top > COLLAPSED_SHARE) & (dominant == dominant[-1])

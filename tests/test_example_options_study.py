@@ -321,11 +321,15 @@ def _arm(seeds, frames, tight, spearman=(None, None), undefined=()):
     }
 
 
-def test_the_decision_rules_need_every_seed_and_strictly_separated_intervals(study):
+def _with_flat_baselines(ppoc):
+    """``ppoc`` beside the two flat arms it is judged against (5 seeds each)."""
     ppo, ppo_kf = _arm(5, (300e3, 400e3), (0.90, 0.95)), _arm(5, (350e3, 500e3), (0.85, 0.97))
+    return {"ppoc": ppoc, "ppo": ppo, "ppo_kf": ppo_kf}
+
+
+def test_the_decision_rules_need_every_seed_and_strictly_separated_intervals(study):
     # faster than both: its interval's high end below both low ends; two-phase: Spearman > 0
-    metrics = {"ppoc": _arm(5, (200e3, 290e3), (0.9, 0.99), (0.1, 0.4)), "ppo": ppo}
-    metrics["ppo_kf"] = ppo_kf
+    metrics = _with_flat_baselines(_arm(5, (200e3, 290e3), (0.9, 0.99), (0.1, 0.4)))
     v = study.verdicts(metrics)["ppoc"]
     assert (v["faster"], v["more_precise"]) == (True, False)
     assert (v["options_help"], v["two_phase"]) == ("yes", "yes")
@@ -341,10 +345,8 @@ def test_the_decision_rules_need_every_seed_and_strictly_separated_intervals(stu
 
 
 def test_touching_intervals_are_not_separated(study):
-    ppo, ppo_kf = _arm(5, (300e3, 400e3), (0.90, 0.95)), _arm(5, (350e3, 500e3), (0.85, 0.97))
     # high end equal to a baseline's low end, low end equal to a baseline's high end, ci_low 0
-    metrics = {"ppoc": _arm(5, (200e3, 300e3), (0.97, 1.0), (0.0, 0.4)), "ppo": ppo}
-    metrics["ppo_kf"] = ppo_kf
+    metrics = _with_flat_baselines(_arm(5, (200e3, 300e3), (0.97, 1.0), (0.0, 0.4)))
     v = study.verdicts(metrics)["ppoc"]
     assert (v["faster"], v["more_precise"]) == (False, False)
     assert (v["options_help"], v["two_phase"]) == ("not reproduced", "not reproduced")
