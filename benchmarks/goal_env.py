@@ -22,18 +22,20 @@ OptionGAE -> epochs of minibatches, no evaluation) at ``B = --num-envs`` and, in
 process right after, the env alone at the same ``B``; it prints both rates and their ratio (the
 share of the loop's wall time spent simulating; the rest is inference, GAE and the updates).
 
-``--loop EXPERIMENT --setups`` compares the ways of using the machine's cores side by side:
-each of :data:`LOOP_SETUPS` (one core; the batch's physics on 2 threads; 2 collector worker
-processes, ``collector.backend=multi``, with the learner on 1 or 2 torch threads) for the whole
-training loop and each of :data:`ENV_SETUPS` for the env alone
-(the experiment's env with random actions; for ``multi``, 2 processes of ``B / 2`` envs each
-stepping at once), ``--repeats`` times interleaved (setup order rotated each round, every
-measurement in a fresh process) so that load from other jobs hits all setups alike; it prints the
-median frames/s and peak RSS (the process and its children) of each, the speedups over one core,
-loop/env at the same core count and, per loop setup, how the last batch's time split between
-waiting for the collector and learning (``time/collect_s``, ``time/learn_s`` of the trainer's
-log), and with ``--json`` one JSON object as the last line (``loop_fps_one_core``,
-``loop_fps_all_cores``, ``env_fps_all_cores``, ``loop_collect_s/<setup>``, ...).
+``--loop EXPERIMENT --setups`` compares the ways of using the machine's cores side by side: each
+of :data:`LOOP_SETUPS` (one core; the batch's physics on 2 threads; 2 collector worker
+processes, ``collector.backend=multi``, with the learner on 1 or 2 torch threads, or on 1 with
+``collector.overlap=true``, collecting the next batch while learning) for the whole training
+loop and each of :data:`ENV_SETUPS` for the env alone (the experiment's env with random actions;
+for ``multi``, 2 processes of ``B / 2`` envs each stepping at once), ``--repeats`` times
+interleaved (setup order rotated each round, every measurement in a fresh process) so that load
+from other jobs hits all setups alike; it prints the median frames/s and peak RSS (the process
+and its children) of each, the speedups over one core, loop/env at the same core count and, per
+loop setup, how the last batch's time split between waiting for the collector and learning
+(``time/collect_s``, ``time/learn_s`` of the trainer's log), and with ``--json`` one JSON object
+as the last line (``loop_fps_one_core``, ``loop_fps_all_cores`` (``multi``),
+``loop_fps_all_cores_overlap`` (``multi_overlap``), ``env_fps_all_cores``,
+``loop_collect_s/<setup>``, ...).
 """
 
 from __future__ import annotations
@@ -159,6 +161,8 @@ LOOP_SETUPS = {
     "physics_threads": (["env.factory.physics_threads=2"], 1, "physics_threads"),
     "multi": (MULTI, 1, "multi"),
     "multi_torch2": (MULTI, 2, "multi"),  # the learner on 2 threads while the workers wait
+    # the workers collect the next batch while the learner learns (optionrl/train/overlap.py)
+    "multi_overlap": ([*MULTI, "collector.overlap=true"], 1, "multi"),
 }
 #: Env-alone setups: name -> (processes stepping ``B / processes`` envs each, physics threads).
 ENV_SETUPS = {"one_core": (1, 1), "physics_threads": (1, 2), "multi": (2, 1)}
@@ -374,6 +378,7 @@ def compare_setups(
     out |= {
         "loop_fps_one_core": out["loop_fps/one_core"],
         "loop_fps_all_cores": out["loop_fps/multi"],
+        "loop_fps_all_cores_overlap": out["loop_fps/multi_overlap"],
         "env_fps_one_core": out["env_fps/one_core"],
         "env_fps_all_cores": out["env_fps/multi"],
     }

@@ -240,9 +240,10 @@ class StageSchedule:
             resolved.append(stage)
         self.stages = resolved
 
-    def apply(self, agent: StageableAgent) -> None:
-        """Set trainable parts and executor overrides of the current stage on ``agent``."""
-        stage = self.current
+    def apply(self, agent: StageableAgent, index: int | None = None) -> None:
+        """Set trainable parts and executor overrides of the current stage (or of stage
+        ``index``) on ``agent``."""
+        stage = self.current if index is None else self.stages[index]
         for part in PART_NAMES:
             agent.set_trainable(part, part in stage.train)
         agent.executor.fixed_option = stage.fixed_option

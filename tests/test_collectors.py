@@ -139,14 +139,16 @@ def test_bad_worker_count_names_the_key(tmp_path):
         train(tmp_path, *TINY, "collector.backend=multi", "collector.workers=3")
 
 
+@pytest.mark.parametrize("overlap", [False, True], ids=["taking_turns", "overlapped"])
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_stop_signal_to_the_process_group_ends_in_one_clean_checkpoint(tmp_path, signum):
+def test_stop_signal_to_the_process_group_ends_in_one_clean_checkpoint(tmp_path, signum, overlap):
     cmd = [
         sys.executable,
         "-m",
         "optionrl.apps.train",
         *TINY,
         *MULTI,
+        f"collector.overlap={str(overlap).lower()}",
         "eval.every=0",
         "total_frames=1_000_000",
         "checkpoint.every=1",

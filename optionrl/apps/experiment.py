@@ -54,6 +54,7 @@ SETTINGS_KEYS = {
     "torch_threads": "torch_threads",
     "collector_backend": "collector.backend",
     "collector_workers": "collector.workers",
+    "collector_overlap": "collector.overlap",
     "seed": "seed",
 }
 

@@ -293,9 +293,12 @@ def make_multi_collector(
     frames_per_batch: int,
     total_frames: int,
     reset_at_each_iter: bool,
+    overlap: bool = False,
 ) -> MultiProcessCollector:
     """``workers`` processes, each stepping ``make_env(env.num_envs / workers, its seed)``
-    (``env`` is the main process's env of the full batch, used for its shape only)."""
+    (``env`` is the main process's env of the full batch, used for its shape only). Weights go
+    to the workers before every batch, or, with ``overlap``, when the caller says so
+    (:class:`optionrl.train.overlap.OverlappedBatches`)."""
     factories = worker_env_factories(
         env,
         make_env,
@@ -316,7 +319,7 @@ def make_multi_collector(
                 collector_class=WorkerCollector,
                 cat_results=0,  # [n/workers, T] per worker -> [n, T], the single-process layout
                 use_buffers=True,
-                update_at_each_batch=True,
+                update_at_each_batch=not overlap,
                 weight_sync_schemes={"policy": scheme},
                 init_fn=ignore_stop_signals,
                 num_threads=torch.get_num_threads(),  # keep torch_threads for the learner

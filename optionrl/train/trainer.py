@@ -5,7 +5,8 @@ Resuming (:meth:`Trainer.load`) restores model, optimiser, stage schedule, count
 env task state (:mod:`optionrl.train.task_hooks`) and the logger, so a killed run continues where
 its last checkpoint left it; with ``reset_at_each_iter=True`` the continuation is bit-identical
 (with ``collector.backend=multi`` or ``ray`` too, for the same worker count:
-:mod:`optionrl.train.collectors`).
+:mod:`optionrl.train.collectors`; and with ``collector.overlap=true``:
+:mod:`optionrl.train.overlap`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import json
 import logging
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,7 @@ from optionrl.train.collectors import (
 )
 from optionrl.train.diagnostics import OptionHealth, episode_stats, option_stats
 from optionrl.train.loggers import log_scalars
+from optionrl.train.overlap import OverlappedBatches
 from optionrl.train.signals import GracefulStop
 from optionrl.train.task_hooks import (
     collect_task_state,
@@ -55,6 +57,9 @@ from optionrl.train.task_hooks import (
 log = logging.getLogger(__name__)
 
 CHECKPOINT_SECTIONS = ("model", "optimizer", "schedule", "counters", "rng", "env_task_state")
+#: The checkpoint section of an overlapped run (``collector.overlap=true``): the weights and the
+#: stage index the batch after the checkpoint is (or would be) dispatched with.
+OVERLAP_SECTION = "collector_overlap"
 #: Logged metrics that measure the clock, not the run: they differ between two otherwise
 #: identical runs (and between a run and its resumed continuation). Per batch:
 #: ``time/collect_s`` (waiting for the collector's batch), ``time/learn_s`` (advantages and the
@@ -94,6 +99,8 @@ class TrainSettings:
     #: run config's ``collector.ray_address``).
     collector_backend: str = "single"
     collector_workers: int = 1
+    #: Collect the next batch while learning this one (``multi`` only): :mod:`~.overlap`.
+    collector_overlap: bool = False
     seed: int = 0
     #: ``(num_envs, seed) -> env`` building one worker's env (needed by ``multi`` and ``ray``;
     #: set by ``optionrl.apps.experiment.build_experiment``).
@@ -109,6 +116,12 @@ class TrainSettings:
             )
         if self.collector_workers < 1:
             raise ValueError(f"collector.workers must be >= 1, got {self.collector_workers}")
+        if self.collector_overlap and self.collector_backend != "multi":
+            raise ValueError(
+                "collector.overlap=true needs collector.backend=multi (collection on worker "
+                f"processes), got collector.backend={self.collector_backend}; set "
+                "collector.backend=multi or collector.overlap=false"
+            )
         if self.max_minutes is not None and self.max_minutes <= 0:
             raise ValueError(f"max_minutes must be > 0 or null, got {self.max_minutes}")
         if self.minibatch_size is not None and self.minibatch_size < 1:
@@ -209,6 +222,11 @@ class Trainer:
         self.stop_reason: str | None = None  # why the last invocation ended (see finished())
         self._pending: dict[str, Any] | None = None  # RNG/env state applied after collector init
         self._workers: WorkerHooks | None = None  # the multi or ray backend's collector
+        self._overlap: OverlappedBatches | None = None  # collector.overlap: the batch in flight
+        #: collector.overlap: the weights and stage index of the batch in flight (a checkpoint
+        #: section), and the workers' state read before it was dispatched.
+        self._in_flight: dict[str, Any] | None = None
+        self._worker_state_before_flight: list[dict[str, Any]] | None = None
         self.option_health = OptionHealth()
         self._apply_stage()
 
@@ -262,6 +280,9 @@ class Trainer:
         try:
             self._loop(collector, stop)
         finally:
+            if self._overlap is not None:
+                self._overlap.close()  # (the batch in flight is discarded: see overlap.py)
+                self._overlap = None
             collector.shutdown()  # (multi, ray: the workers' last state is kept for the checkpoint)
         if stop.signal is not None:
             self.last_metrics["stopped_by_signal"] = float(stop.signal)
@@ -283,18 +304,23 @@ class Trainer:
         start, start_wall_time, clock = self.iteration, self.wall_time, time.monotonic()
         shown: dict[str, str] = {}  # the progress bar's last finished return and task level
         waiting_since = clock
-        for batch in collector:
+        for batch, stage in self._collected(collector):
             received = time.monotonic()
             self.iteration += 1
             self.frames += batch.numel()
-            metrics = self.learn(batch)
+            self._apply_stage(stage)  # the stage the batch was collected in
+            metrics = self.batch_metrics(batch)  # (reads the idle workers' hooks)
+            if self._overlap is not None:
+                self._dispatch()
+                self._apply_stage(stage)
+            metrics |= self.learn(batch)
+            self._apply_stage()
             learned = time.monotonic()
             metrics |= {
                 "time/collect_s": received - waiting_since,
                 "time/learn_s": learned - received,
                 "frames_per_s": batch.numel() / (learned - waiting_since),
             }
-            metrics |= self.batch_metrics(batch)
             self.episodes += int(metrics.get("episodes", 0))
             if self.schedule.update(self.frames, self.episodes, metrics):
                 self._apply_stage()
@@ -323,6 +349,40 @@ class Trainer:
                 break
             waiting_since = time.monotonic()
         bar.close()
+
+    def _collected(self, collector: Collector) -> Iterator[tuple[TensorDictBase, int]]:
+        """Each batch with the index of the stage it was collected in. Without overlap that is
+        the current stage; with ``collector.overlap`` the first batch is dispatched here and
+        every later one by :meth:`_dispatch` in the loop, while the learner learns."""
+        if self.settings.collector_overlap:
+            self._overlap = OverlappedBatches(collector)
+            self._dispatch(self._in_flight)  # (on resume: the checkpoint's batch in flight)
+            while (batch := self._overlap.receive()) is not None:
+                yield batch, self._in_flight["stage"]
+        else:
+            for batch in collector:
+                yield batch, self.schedule.index
+
+    def _dispatch(self, record: dict[str, Any] | None = None) -> None:
+        """Overlap: read the idle workers' state, then start the next batch with the current
+        weights and stage, or with those of ``record`` (a resumed checkpoint's batch in
+        flight), which this run then holds as its batch in flight."""
+        self._worker_state_before_flight = self._workers.worker_states()
+        model = self.algorithm.model
+        held = None
+        if record is None:
+            record = {
+                "model": {k: v.detach().clone() for k, v in model.state_dict().items()},
+                "stage": self.schedule.index,
+            }
+        else:
+            held = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            model.load_state_dict(record["model"])
+        self._apply_stage(record["stage"])
+        self._overlap.dispatch()
+        if held is not None:
+            model.load_state_dict(held)
+        self._in_flight = record
 
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
         """Advantages on the batch, then ``epochs`` passes of shuffled minibatches."""
@@ -383,9 +443,10 @@ class Trainer:
         )
 
     # ------------------------------------------------------------------ machinery
-    def _apply_stage(self) -> None:
+    def _apply_stage(self, index: int | None = None) -> None:
+        """Put the agent in the current stage (or in stage ``index``)."""
         if self.algorithm.agent is not None:
-            self.schedule.apply(self.algorithm.agent)
+            self.schedule.apply(self.algorithm.agent, index)
 
     def _make_collector(self) -> Collector | WorkerHooks:
         s = self.settings
@@ -417,6 +478,8 @@ class Trainer:
         s = self.settings
         options: dict[str, Any] = {}
         make = make_multi_collector
+        if s.collector_overlap:
+            options["overlap"] = True
         if s.collector_backend == "ray":
             from optionrl.train.ray_collector import make_ray_collector  # needs ray installed
 
@@ -448,6 +511,8 @@ class Trainer:
         """Each worker's task and RNG states (multi and ray backends; None for single)."""
         if self.settings.collector_backend not in WORKER_BACKENDS:
             return None
+        if self._worker_state_before_flight is not None:
+            return self._worker_state_before_flight  # (overlap: as before the batch in flight)
         if self._workers is not None:
             return self._workers.worker_states()
         return self._pending["collector_workers"] if self._pending else []
@@ -464,6 +529,8 @@ class Trainer:
     def state_dict(self) -> dict[str, Any]:
         workers = self._worker_states()
         extra = {} if workers is None else {"collector_workers": workers}
+        if self.settings.collector_overlap:
+            extra[OVERLAP_SECTION] = self._in_flight
         return {
             "model": self.algorithm.model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -485,6 +552,20 @@ class Trainer:
             "stop_reason": self.stop_reason,
             "metrics": self.last_metrics,
         }
+
+    def _load_in_flight(self, state: dict[str, Any], path: str | Path) -> None:
+        """The batch in flight of an overlapped run's checkpoint (:mod:`~.overlap`); a refusal
+        when the checkpoint and this run disagree on ``collector.overlap``."""
+        overlap = self.settings.collector_overlap
+        if (OVERLAP_SECTION in state) != overlap:
+            written = "with" if OVERLAP_SECTION in state else "without"
+            raise CheckpointError(
+                f"checkpoint {path} was written {written} collector.overlap, this run has "
+                f"collector.overlap={str(overlap).lower()}; resume with the collector settings "
+                "the run was started with"
+            )
+        # (None: the run stopped before its first batch; the next is dispatched as new)
+        self._in_flight = state.get(OVERLAP_SECTION)
 
     def save(self) -> Path:
         """Write ``checkpoints/last.pt`` atomically (and a numbered copy every ``keep_every``)."""
@@ -583,6 +664,7 @@ class Trainer:
                     "run was started with"
                 )
             self._pending["collector_workers"] = workers
+            self._load_in_flight(state, path)
         elif "collector_workers" in state:
             raise CheckpointError(
                 f"checkpoint {path} was written by {len(state['collector_workers'])} collector "
