@@ -48,6 +48,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -297,8 +298,13 @@ def measure_setup(kind: str, setup: str, experiment: str, num_envs: int, amount:
                 overrides=[f"env.num_envs={num_envs}", *overrides],
             )
             fps = amount * per_batch / (60 * metrics["wall_time_min"])
-            # the last batch's: steady state, past the collector's start-up
-            split = {"collect_s": metrics["time/collect_s"], "learn_s": metrics["time/learn_s"]}
+            # the last batch's: steady state, past the collector's start-up; and the batches'
+            # median rate from the second on (the first fills an overlapped pipeline)
+            split = {
+                "collect_s": metrics["time/collect_s"],
+                "learn_s": metrics["time/learn_s"],
+                "steady_fps": statistics.median(metrics["batch_frames_per_s"][1:]),
+            }
         else:
             fps = env_fps(experiment, num_envs, amount, *ENV_SETUPS[setup])
     end = time.monotonic(), busy_cpu_seconds(), own_cpu_seconds()
@@ -333,18 +339,21 @@ def compare_setups(
     repeats: int,
     max_other_cores: float | None = None,
     retries: int = 5,
+    only: Sequence[str] | None = None,
 ) -> dict[str, float]:
-    """Median frames/s and peak RSS of every setup of :data:`LOOP_SETUPS`, loop and env alone,
-    measured ``repeats`` times interleaved (the order rotates each round); ``physics_threads``
-    only for an env factory that takes them. A sample during which other jobs kept more than
-    ``max_other_cores`` cores busy is taken again (at most ``retries`` times, 30 s apart)."""
+    """Median frames/s and peak RSS of every setup of :data:`LOOP_SETUPS` (or of ``only`` and
+    ``one_core``), loop and env alone, measured ``repeats`` times interleaved (the order rotates
+    each round); ``physics_threads`` only for an env factory that takes them. A sample during
+    which other jobs kept more than ``max_other_cores`` cores busy is taken again (at most
+    ``retries`` times, 30 s apart)."""
     from optionrl.apps.train import compose_config
 
     factory = compose_config([f"experiment={experiment}"]).env.factory
     threads = "physics_threads" in factory
-    names = [n for n in LOOP_SETUPS if n != "physics_threads" or threads]
+    chosen = LOOP_SETUPS if only is None else ["one_core", *(n for n in only if n != "one_core")]
+    names = [n for n in chosen if n != "physics_threads" or threads]
     runs = [("loop", n) for n in names]
-    runs += [("env", n) for n in ENV_SETUPS if n != "physics_threads" or threads]
+    runs += [("env", e) for e in dict.fromkeys(LOOP_SETUPS[n][2] for n in names)]
     samples: dict[tuple[str, str], list[dict]] = {run: [] for run in runs}
     for r in range(repeats):
         for kind, name in runs[r % len(runs) :] + runs[: r % len(runs)]:
@@ -369,20 +378,20 @@ def compare_setups(
         out[f"{kind}_fps_samples/{name}"] = [round(v["fps"], 1) for v in values]
         out[f"{kind}_other_cores/{name}"] = [round(v["other_cores"], 2) for v in values]
         if kind == "loop":
-            for part in ("collect_s", "learn_s"):
+            for part in ("collect_s", "learn_s", "steady_fps"):
                 out[f"loop_{part}/{name}"] = statistics.median(v[part] for v in values)
     for name in names:
         out[f"loop_speedup/{name}"] = out[f"loop_fps/{name}"] / out["loop_fps/one_core"]
         env_name = LOOP_SETUPS[name][2]
         out[f"loop_over_env/{name}"] = out[f"loop_fps/{name}"] / out[f"env_fps/{env_name}"]
-    out |= {
-        "loop_fps_one_core": out["loop_fps/one_core"],
-        "loop_fps_all_cores": out["loop_fps/multi"],
-        "loop_fps_all_cores_overlap": out["loop_fps/multi_overlap"],
-        "env_fps_one_core": out["env_fps/one_core"],
-        "env_fps_all_cores": out["env_fps/multi"],
+    summary = {
+        "loop_fps_one_core": "loop_fps/one_core",
+        "loop_fps_all_cores": "loop_fps/multi",
+        "loop_fps_all_cores_overlap": "loop_fps/multi_overlap",
+        "env_fps_one_core": "env_fps/one_core",
+        "env_fps_all_cores": "env_fps/multi",
     }
-    return out
+    return out | {name: out[key] for name, key in summary.items() if key in out}
 
 
 def main() -> None:
@@ -399,6 +408,12 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=5, help="training iterations (--loop)")
     parser.add_argument("--setups", action="store_true", help="compare LOOP_SETUPS (--loop)")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds (--setups)")
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        choices=sorted(LOOP_SETUPS),
+        help="these loop setups and one_core, with the env setups they use (--setups)",
+    )
     parser.add_argument("--json", action="store_true", help="end with a JSON line (--setups)")
     parser.add_argument(
         "--max-other-cores",
@@ -418,7 +433,13 @@ def main() -> None:
     if args.loop and args.setups:
         b = args.num_envs[0]
         result = compare_setups(
-            args.loop, b, args.iterations, args.steps, args.repeats, args.max_other_cores
+            args.loop,
+            b,
+            args.iterations,
+            args.steps,
+            args.repeats,
+            args.max_other_cores,
+            only=args.only,
         )
         print(
             f"B={b}, {args.iterations} iterations / {args.steps} env steps, median of "
@@ -431,7 +452,8 @@ def main() -> None:
                 f"{result[f'loop_peak_rss_mb/{name}']:.0f} MiB)   env alone "
                 f"{result[f'env_fps/{LOOP_SETUPS[name][2]}']:6.0f} frames/s (peak RSS "
                 f"{result[f'env_peak_rss_mb/{LOOP_SETUPS[name][2]}']:.0f} MiB)   loop/env "
-                f"{result[f'loop_over_env/{name}']:.2f}   last batch: collect "
+                f"{result[f'loop_over_env/{name}']:.2f}   from batch 2 on "
+                f"{result[f'loop_steady_fps/{name}']:6.0f} frames/s   last batch: collect "
                 f"{result[f'loop_collect_s/{name}']:.2f} s, learn "
                 f"{result[f'loop_learn_s/{name}']:.2f} s"
             )

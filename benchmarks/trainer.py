@@ -11,10 +11,12 @@ import argparse
 import json
 import tempfile
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 
 from optionrl.apps.train import compose_config, run
+from optionrl.train.loggers import read_csv_scalar
 
 
 def frames_per_second(
@@ -27,10 +29,12 @@ def frames_per_second(
 
 def train_briefly(
     experiment: str, frames: int, threads: int, overrides: Sequence[str] = ()
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """The last metrics of ``experiment`` trained for ``frames`` frames in a temporary run
-    directory (no evaluation, no logger): ``wall_time_min`` and the last batch's
-    ``time/collect_s`` / ``time/learn_s`` among them."""
+    directory (no evaluation): ``wall_time_min`` and the last batch's ``time/collect_s`` /
+    ``time/learn_s`` among them, and ``batch_frames_per_s``, every batch's logged
+    ``frames_per_s`` (its frames over the time from the end of the previous batch's update to
+    the end of its own), in order."""
     with tempfile.TemporaryDirectory() as run_dir:
         cfg = compose_config(
             [
@@ -39,12 +43,14 @@ def train_briefly(
                 f"total_frames={frames}",
                 f"torch_threads={threads}",
                 "eval.every=0",
-                "logger=none",
+                "logger=csv",
                 "progress_bar=false",
                 *overrides,
             ]
         )
-        return run(cfg)
+        metrics = run(cfg)
+        per_batch = read_csv_scalar(run_dir, "frames_per_s")[:, 1].tolist()
+    return metrics | {"batch_frames_per_s": per_batch}
 
 
 def main(argv: list[str] | None = None) -> dict:

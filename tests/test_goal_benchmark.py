@@ -1,5 +1,6 @@
 """Smoke test of the goal env benchmark's loop-vs-env timer (numbers are printed, not tested)."""
 
+from benchmarks import goal_env
 from benchmarks.goal_env import env_fps, loop_and_env, steering_controller
 
 
@@ -20,3 +21,25 @@ def test_steering_toward_the_goal_beats_steering_away():
     toward = steering_controller(2.0, [0], **kwargs)
     away = steering_controller(-2.0, [0], **kwargs)
     assert toward[0] > 0.8 and away[0] < 0.3
+
+
+def test_compare_setups_only_times_the_named_setups_and_one_core(monkeypatch):
+    calls = []
+
+    def fake_measure(kind, name, experiment, num_envs, amount):
+        calls.append((kind, name))
+        fps = {"one_core": 400.0, "multi": 600.0, "multi_overlap": 700.0}[name]
+        split = {"collect_s": 1.0, "learn_s": 0.5, "steady_fps": fps} if kind == "loop" else {}
+        return {"fps": fps, "peak_rss_mb": 1.0, "other_cores": 0.0} | split
+
+    monkeypatch.setattr(goal_env, "_measure_in_subprocess", fake_measure)
+    out = goal_env.compare_setups("snake_ppoc", 8, 1, 1, repeats=1, only=["multi_overlap"])
+    assert sorted(calls) == [
+        ("env", "multi"),
+        ("env", "one_core"),
+        ("loop", "multi_overlap"),
+        ("loop", "one_core"),
+    ]
+    assert out["loop_speedup/multi_overlap"] == 700 / 400
+    assert out["loop_over_env/multi_overlap"] == 700 / 600  # env alone on the same cores
+    assert out["loop_fps_all_cores_overlap"] == 700 and "loop_fps_all_cores" not in out
