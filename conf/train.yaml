@@ -52,7 +52,7 @@ collector:
   # backend=ray: null starts a local Ray instance for the run; `auto` attaches to the cluster
   # of `ray start --head` on this machine (or $RAY_ADDRESS); host:port or ray://host:port.
   ray_address: null
-  # backend=multi: the workers collect the next batch while the learner learns this one, with
+  # backend=multi|ray: the workers collect the next batch while the learner learns this one, with
   # the weights from before this update (a one-update policy lag; optionrl/train/overlap.py).
   # Stage switches take effect one batch later; resume stays exact.
   overlap: false

@@ -8,15 +8,18 @@ that was never interrupted.
 """
 
 import copy
+import threading
 
 import pytest
 import torch
 from state_compare import assert_same
+from tensordict import TensorDict
 
 from optionrl.apps.experiment import build_experiment
 from optionrl.apps.options import with_option_count
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+from optionrl.train.overlap import OverlappedBatches
 from optionrl.train.trainer import CLOCK_METRICS, Trainer
 
 #: Four Rooms PPOC, 2 envs, 64 frames per batch, reset_at_each_iter=true
@@ -153,6 +156,59 @@ def test_a_trainer_refuses_a_checkpoint_of_the_other_overlap_setting(tmp_path):
             experiment.close()
 
 
-def test_overlap_needs_the_multi_backend(tmp_path):
-    with pytest.raises(ValueError, match=r"collector\.overlap=true needs collector\.backend=multi"):
+def test_overlap_needs_worker_processes(tmp_path):
+    with pytest.raises(
+        ValueError, match=r"collector\.overlap=true needs collector\.backend=multi or ray"
+    ):
         train(tmp_path, *TINY, "collector.overlap=true")
+
+
+class StubCollector:
+    """Yields ``batches`` from one reused buffer, as TorchRL's collectors do with buffers;
+    records the thread of each batch and the weight pushes."""
+
+    update_at_each_batch = False
+
+    def __init__(self, batches):
+        self.batches, self.pushes, self.threads = batches, 0, []
+
+    def update_policy_weights_(self):
+        self.pushes += 1
+
+    def __iter__(self):
+        buffer = TensorDict({"x": torch.zeros(2)}, batch_size=[2])
+        for value in self.batches:
+            self.threads.append(threading.current_thread())
+            if isinstance(value, Exception):
+                raise value
+            buffer.set_("x", torch.full((2,), float(value)))
+            yield buffer
+
+
+def test_overlapped_batches_copy_each_batch_out_of_the_reused_buffer():
+    collector = StubCollector([1, 2])
+    batches = OverlappedBatches(collector)
+    batches.dispatch()
+    first = batches.receive()
+    batches.dispatch()  # the collector overwrites its buffer with batch 2 meanwhile
+    second = batches.receive()
+    assert first.get("x").tolist() == [1, 1] and second.get("x").tolist() == [2, 2]
+    batches.dispatch()
+    assert batches.receive() is None  # the collector is done
+    assert collector.pushes == 3  # weights pushed at every dispatch, in the caller's thread
+    assert threading.main_thread() not in collector.threads
+
+
+def test_overlapped_batches_raise_the_collectors_error_and_misuse():
+    batches = OverlappedBatches(StubCollector([RuntimeError("a worker died")]))
+    with pytest.raises(RuntimeError, match="no batch in flight"):
+        batches.receive()
+    batches.dispatch()
+    with pytest.raises(RuntimeError, match="already in flight"):
+        batches.dispatch()
+    with pytest.raises(RuntimeError, match="a worker died"):
+        batches.receive()
+    pushing = StubCollector([])
+    pushing.update_at_each_batch = True
+    with pytest.raises(ValueError, match="does not push weights before each batch"):
+        OverlappedBatches(pushing)

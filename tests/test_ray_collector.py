@@ -99,17 +99,20 @@ def without_clock(metrics):
 SAME_SECTIONS = ("model", "optimizer", "schedule", "rng", "env_task_state", "collector_workers")
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_ray_workers_collect_the_multi_batches(tmp_path, local_ray, workers):
-    count = f"collector.workers={workers}"
-    multi = train(tmp_path / "multi", *TINY, "collector.backend=multi", count, "total_frames=192")
-    on_ray = train(tmp_path / "ray", *TINY, "collector.backend=ray", count, "total_frames=192")
+@pytest.mark.parametrize(
+    ("workers", "overlap"), [(1, False), (2, False), (2, True)], ids=["1", "2", "2_overlapped"]
+)
+def test_ray_workers_collect_the_multi_batches(tmp_path, local_ray, workers, overlap):
+    # (overlapped: the next batch collected while learning, tests/test_overlap.py for multi)
+    same = [f"collector.workers={workers}", f"collector.overlap={str(overlap).lower()}"]
+    multi = train(tmp_path / "multi", *TINY, "collector.backend=multi", *same, "total_frames=192")
+    on_ray = train(tmp_path / "ray", *TINY, "collector.backend=ray", *same, "total_frames=192")
     assert_same(without_clock(on_ray), without_clock(multi))
     a = load_checkpoint(tmp_path / "ray" / "checkpoints" / "last.pt")
     b = load_checkpoint(tmp_path / "multi" / "checkpoints" / "last.pt")
     assert a["counters"]["frames"] == 192 and a["counters"]["iteration"] == 3
     assert len(a["collector_workers"]) == workers
-    for section in SAME_SECTIONS:
+    for section in (*SAME_SECTIONS, *(["collector_overlap"] if overlap else [])):
         assert_same(a[section], b[section], section)
 
 

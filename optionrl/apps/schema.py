@@ -33,7 +33,7 @@ class CollectorConfig:
     backend: str = "single"
     workers: int = 2
     ray_address: str | None = None  # backend=ray: null (a local instance), auto, host:port
-    overlap: bool = False  # backend=multi: collect the next batch while learning this one
+    overlap: bool = False  # backend=multi|ray: collect the next batch while learning this one
 
 
 @dataclass

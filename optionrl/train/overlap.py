@@ -1,5 +1,5 @@
-"""Overlapped collection (``collector.overlap=true`` with ``collector.backend=multi``): the
-workers collect batch k+1 while the learner learns batch k.
+"""Overlapped collection (``collector.overlap=true`` with ``collector.backend=multi`` or
+``ray``): the workers collect batch k+1 while the learner learns batch k.
 
 Without overlap (the default) collection and learning take turns: the workers wait while the
 learner learns, and the learner waits while they collect, so one run cannot keep two cores busy
@@ -35,19 +35,20 @@ from optionrl.train.collectors import WorkerHooks
 
 class OverlappedBatches:
     """One batch in flight on a collector of :class:`~optionrl.train.collectors.WorkerHooks`
-    workers built with ``update_at_each_batch=False``: :meth:`dispatch` pushes the main
-    process's weights and plain policy attributes to the idle workers and starts their next
-    batch on a background thread; :meth:`receive` waits for it.
+    workers that does not push weights itself (``MultiSyncCollector``'s
+    ``update_at_each_batch``, ``RayCollector``'s ``update_after_each_batch`` off):
+    :meth:`dispatch` pushes the main process's weights and plain policy attributes to the idle
+    workers and starts their next batch on a background thread; :meth:`receive` waits for it.
 
-    The background thread only sends the workers their "continue" and waits on their queue
+    The background thread only asks the workers for their next batch and waits for it
     (TorchRL's own batch loop), so the learner keeps the main thread and its cores.
     """
 
     def __init__(self, collector: WorkerHooks) -> None:
-        if getattr(collector, "update_at_each_batch", False):
+        if any(getattr(collector, f"update_{when}_each_batch", False) for when in ("at", "after")):
             raise ValueError(
-                "OverlappedBatches needs a collector built with update_at_each_batch=False: its "
-                "weights are pushed at dispatch, before the learner changes them"
+                "OverlappedBatches needs a collector that does not push weights before each "
+                "batch itself: they are pushed at dispatch, before the learner changes them"
             )
         self.collector = collector
         self._batches = iter(collector)

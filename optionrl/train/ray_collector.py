@@ -205,11 +205,14 @@ def make_ray_collector(
     reset_at_each_iter: bool,
     address: str | None = None,
     start_timeout: float = START_TIMEOUT_S,
+    overlap: bool = False,
 ) -> RayWorkersCollector:
     """``workers`` Ray actors, each stepping ``make_env(env.num_envs / workers, its seed)``
     (``env`` is the main process's env of the full batch, used for its shape only), on the Ray
     instance of ``address`` (:func:`ray_init_kwargs`; ignored when this process is connected to
-    Ray already). The weights are synchronised once before this returns."""
+    Ray already). The weights are synchronised once before this returns, then before every
+    batch, or, with ``overlap``, when the caller says so
+    (:class:`optionrl.train.overlap.OverlappedBatches`)."""
     factories = worker_env_factories(
         env,
         make_env,
@@ -245,7 +248,7 @@ def make_ray_collector(
             collector_kwargs={"auto_register_policy_transforms": False},  # the apps add them
             remote_configs=remote,
             sync=True,
-            update_after_each_batch=True,
+            update_after_each_batch=not overlap,
         )
         collector.update_policy_weights_()  # connects the weight sync (before the first batch)
     except BaseException:

@@ -99,7 +99,7 @@ class TrainSettings:
     #: run config's ``collector.ray_address``).
     collector_backend: str = "single"
     collector_workers: int = 1
-    #: Collect the next batch while learning this one (``multi`` only): :mod:`~.overlap`.
+    #: Collect the next batch while learning this one (``multi``, ``ray``): :mod:`~.overlap`.
     collector_overlap: bool = False
     seed: int = 0
     #: ``(num_envs, seed) -> env`` building one worker's env (needed by ``multi`` and ``ray``;
@@ -116,10 +116,10 @@ class TrainSettings:
             )
         if self.collector_workers < 1:
             raise ValueError(f"collector.workers must be >= 1, got {self.collector_workers}")
-        if self.collector_overlap and self.collector_backend != "multi":
+        if self.collector_overlap and self.collector_backend not in WORKER_BACKENDS:
             raise ValueError(
-                "collector.overlap=true needs collector.backend=multi (collection on worker "
-                f"processes), got collector.backend={self.collector_backend}; set "
+                "collector.overlap=true needs collector.backend=multi or ray (collection on "
+                f"worker processes), got collector.backend={self.collector_backend}; set "
                 "collector.backend=multi or collector.overlap=false"
             )
         if self.max_minutes is not None and self.max_minutes <= 0:
