@@ -15,14 +15,13 @@ import time
 
 import pytest
 import torch
-from state_compare import assert_same
+from state_compare import assert_same, assert_same_runs
 
 from optionrl.apps.experiment import build_experiment
 from optionrl.apps.options import with_option_count
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.collectors import make_multi_collector, stop_signals_blocked, worker_seeds
-from optionrl.train.trainer import CLOCK_METRICS
 
 MULTI = ["collector.backend=multi", "collector.workers=2"]
 #: Four Rooms PPOC, 2 envs, 64 frames per batch, reset_at_each_iter=true
@@ -66,16 +65,9 @@ def test_resume_with_two_workers_is_bit_identical(tmp_path):
     half = load_checkpoint(split / "checkpoints" / "last.pt")
     assert half["counters"]["frames"] == 128 and half["schedule"]["index"] == 0
     train(split, *TINY, *MULTI, *STAGES, "total_frames=256", "resume=auto")
-    a = load_checkpoint(straight / "checkpoints" / "last.pt")
-    b = load_checkpoint(split / "checkpoints" / "last.pt")
+    a, _ = assert_same_runs(straight, split)
     assert a["schedule"]["index"] == 1  # the switch to free options happened in both
-    for section in ("model", "optimizer", "schedule", "rng", "env_task_state", "collector_workers"):
-        assert_same(a[section], b[section], section)
-    assert a["counters"]["frames"] == b["counters"]["frames"] == 256
-    assert_same(
-        {k: v for k, v in a["metrics"].items() if k not in CLOCK_METRICS},
-        {k: v for k, v in b["metrics"].items() if k not in CLOCK_METRICS},
-    )
+    assert a["counters"]["frames"] == 256
 
 
 def test_resume_refuses_another_worker_count(tmp_path):

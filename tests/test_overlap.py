@@ -12,7 +12,7 @@ import threading
 
 import pytest
 import torch
-from state_compare import assert_same
+from state_compare import WORKER_RUN_SECTIONS, assert_same_runs
 from tensordict import TensorDict
 
 from optionrl.apps.experiment import build_experiment
@@ -20,7 +20,6 @@ from optionrl.apps.options import with_option_count
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.overlap import OverlappedBatches
-from optionrl.train.trainer import CLOCK_METRICS, Trainer
 
 #: Four Rooms PPOC, 2 envs, 64 frames per batch, reset_at_each_iter=true
 TINY = ["experiment=tiny", "eval.every=2"]
@@ -34,42 +33,32 @@ def train(run_dir, *overrides):
     return run(compose_config(overrides), overrides=overrides)
 
 
-class RecordingTrainer(Trainer):
-    """Keeps every batch it learns, with a copy of the termination head and the executor's
-    forced option at that moment."""
-
-    def learn(self, batch):
-        executor = self.algorithm.agent.executor
-        head = copy.deepcopy(self.algorithm.agent.termination)
-        self.seen.append((batch.clone(), head, executor.fixed_option))
-        return super().learn(batch)
-
-
-def make_trainer(tmp_path, *overrides, frames=320, trainer_class=Trainer):
+def make_trainer(tmp_path, *overrides, frames=320):
     """A trainer of the tiny run with ``overrides`` (and the experiment to close after)."""
     cfg = with_option_count(
         compose_config([*TINY, *overrides, f"total_frames={frames}", "eval.every=0"])
     )
     experiment = build_experiment(cfg, with_eval_env=False)
-    trainer = trainer_class(
-        experiment.env,
-        experiment.algorithm,
-        experiment.schedule,
-        experiment.settings,
-        run_dir=tmp_path,
-        compat=experiment.compat,
-    )
-    return trainer, experiment
+    return experiment.trainer(tmp_path), experiment
 
 
 def recorded_run(tmp_path, *overrides):
-    trainer, experiment = make_trainer(tmp_path, *overrides, trainer_class=RecordingTrainer)
-    trainer.seen = []
+    """Every batch the trainer learned, with a copy of the termination head and the executor's
+    forced option at that moment."""
+    trainer, experiment = make_trainer(tmp_path, *overrides)
+    seen, learn = [], trainer.learn
+
+    def recording_learn(batch):
+        agent = trainer.algorithm.agent
+        seen.append((batch.clone(), copy.deepcopy(agent.termination), agent.executor.fixed_option))
+        return learn(batch)
+
+    trainer.learn = recording_learn
     try:
         trainer.train()
     finally:
         experiment.close()
-    return trainer
+    return seen
 
 
 def same_probs(head, batch):
@@ -88,7 +77,7 @@ def termination_probs(head, batch):
 @pytest.mark.parametrize("overlap", [False, True], ids=["taking_turns", "overlapped"])
 def test_each_batch_is_collected_by_the_weights_it_should(tmp_path, overlap):
     extra = OVERLAP if overlap else ["collector.backend=multi", "collector.workers=2"]
-    seen = recorded_run(tmp_path, *extra, "stage=single").seen
+    seen = recorded_run(tmp_path, *extra, "stage=single")
     assert len(seen) == 5
     for k, (batch, head, _) in enumerate(seen):
         # overlapped: batch k (0-based) was dispatched before batch k-1 was learned
@@ -99,7 +88,7 @@ def test_each_batch_is_collected_by_the_weights_it_should(tmp_path, overlap):
 
 
 def test_a_stage_switch_reaches_the_batch_after_the_one_in_flight(tmp_path):
-    seen = recorded_run(tmp_path, *OVERLAP, *STAGES).seen
+    seen = recorded_run(tmp_path, *OVERLAP, *STAGES)
     forced = [fixed for _, _, fixed in seen]
     # the switch after batch 3 (192 frames); batch 4 was in flight: collected and learned in
     # stage 0 (option 0 only), batch 5 is the first with free options
@@ -116,16 +105,8 @@ def test_resume_of_an_overlapped_run_is_bit_identical(tmp_path):
     # stopped right at the switch: the batch in flight (stage 0) must be re-collected in stage 0
     assert third["schedule"]["index"] == 1 and third["collector_overlap"]["stage"] == 0
     train(split, *TINY, *OVERLAP, *STAGES, "total_frames=320", "resume=auto")
-    a = load_checkpoint(straight / "checkpoints" / "last.pt")
-    b = load_checkpoint(split / "checkpoints" / "last.pt")
-    sections = ("model", "optimizer", "schedule", "rng", "env_task_state", "collector_workers")
-    for section in (*sections, "collector_overlap"):
-        assert_same(a[section], b[section], section)
-    assert a["counters"]["frames"] == b["counters"]["frames"] == 320
-    assert_same(
-        {k: v for k, v in a["metrics"].items() if k not in CLOCK_METRICS},
-        {k: v for k, v in b["metrics"].items() if k not in CLOCK_METRICS},
-    )
+    a, _ = assert_same_runs(straight, split, (*WORKER_RUN_SECTIONS, "collector_overlap"))
+    assert a["counters"]["frames"] == 320
 
 
 def test_overlapped_checkpoints_hold_the_batch_in_flight_and_the_state_before_it(tmp_path):

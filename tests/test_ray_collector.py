@@ -29,7 +29,7 @@ ray = pytest.importorskip("ray")
 
 import torch  # noqa: E402
 from ray._private import ray_constants  # noqa: E402
-from state_compare import assert_same  # noqa: E402
+from state_compare import WORKER_RUN_SECTIONS, assert_same, assert_same_runs  # noqa: E402
 
 from optionrl.apps.experiment import build_experiment  # noqa: E402
 from optionrl.apps.options import with_option_count  # noqa: E402
@@ -96,9 +96,6 @@ def without_clock(metrics):
     return {k: v for k, v in metrics.items() if k not in CLOCK_METRICS}
 
 
-SAME_SECTIONS = ("model", "optimizer", "schedule", "rng", "env_task_state", "collector_workers")
-
-
 @pytest.mark.parametrize(
     ("workers", "overlap"), [(1, False), (2, False), (2, True)], ids=["1", "2", "2_overlapped"]
 )
@@ -108,12 +105,10 @@ def test_ray_workers_collect_the_multi_batches(tmp_path, local_ray, workers, ove
     multi = train(tmp_path / "multi", *TINY, "collector.backend=multi", *same, "total_frames=192")
     on_ray = train(tmp_path / "ray", *TINY, "collector.backend=ray", *same, "total_frames=192")
     assert_same(without_clock(on_ray), without_clock(multi))
-    a = load_checkpoint(tmp_path / "ray" / "checkpoints" / "last.pt")
-    b = load_checkpoint(tmp_path / "multi" / "checkpoints" / "last.pt")
+    sections = (*WORKER_RUN_SECTIONS, *(["collector_overlap"] if overlap else []))
+    a, _ = assert_same_runs(tmp_path / "ray", tmp_path / "multi", sections)
     assert a["counters"]["frames"] == 192 and a["counters"]["iteration"] == 3
     assert len(a["collector_workers"]) == workers
-    for section in (*SAME_SECTIONS, *(["collector_overlap"] if overlap else [])):
-        assert_same(a[section], b[section], section)
 
 
 def test_ray_logs_the_single_process_schema(tmp_path, local_ray):
@@ -137,13 +132,9 @@ def test_resume_with_two_ray_workers_is_bit_identical(tmp_path, local_ray):
     half = load_checkpoint(split / "checkpoints" / "last.pt")
     assert half["counters"]["frames"] == 128 and half["schedule"]["index"] == 0
     train(split, *TINY, *RAY, *STAGES, "total_frames=256", "resume=auto")
-    a = load_checkpoint(straight / "checkpoints" / "last.pt")
-    b = load_checkpoint(split / "checkpoints" / "last.pt")
+    a, _ = assert_same_runs(straight, split)
     assert a["schedule"]["index"] == 1  # the switch to free options happened in both
-    for section in SAME_SECTIONS:
-        assert_same(a[section], b[section], section)
-    assert a["counters"]["frames"] == b["counters"]["frames"] == 256
-    assert_same(without_clock(a["metrics"]), without_clock(b["metrics"]))
+    assert a["counters"]["frames"] == 256
 
 
 def test_ray_workers_follow_the_policy_stage_and_weights(tmp_path, local_ray):
