@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -54,7 +55,8 @@ def save_figure(fig: plt.Figure, path: Path) -> None:
 
 
 def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
-    """Write ``metrics`` as indented JSON (non-finite floats become null)."""
+    """Write ``metrics`` as indented JSON (non-finite floats become null), atomically: a reader
+    (or a process killed mid-write) sees the old file or the new one, never a truncated one."""
 
     def clean(value: Any) -> Any:
         if isinstance(value, dict):
@@ -68,7 +70,9 @@ def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
         return value
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(clean(metrics), indent=2) + "\n")
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(json.dumps(clean(metrics), indent=2) + "\n")
+    os.replace(partial, path)
 
 
 def source_revision(paths: tuple[str, ...] = ("envs/snake", "envs/cpg")) -> dict[str, Any]:

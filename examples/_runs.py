@@ -4,26 +4,28 @@ scalar logs those runs leave, and the bootstrap interval over seeds.
 
 A :class:`TrainJob` is one run directory and the overrides of its ``optionrl-train`` command,
 which always carry ``resume=auto`` so that re-issuing a study continues its unfinished runs.
-:func:`run_queue` starts at most ``workers`` jobs at once, skips the runs whose logs already
-reached their frame budget, starts a job only once the runs it waits for are complete (a
-transfer run after its source), bounds the whole invocation by ``max_minutes`` (a job starting later
-gets what is left, and none starts with less than :data:`MIN_JOB_MINUTES`), and on SIGINT /
-SIGTERM starts nothing more and waits for the running jobs, which stop after their current
-iteration with a checkpoint.
+:func:`run_queue` starts at most ``workers`` jobs at once, skips the finished runs, starts a job
+only once the runs it waits for are complete (a transfer run after its source), bounds the whole
+invocation by ``max_minutes`` (a job starting later gets what is left, and none starts with
+less than :data:`MIN_JOB_MINUTES`), and on SIGINT / SIGTERM starts nothing more and waits for
+the running jobs, which stop after their current iteration with a checkpoint.
 
 A run directory (checkpoints, logs) need not outlive the machine it ran on; a study's result
 must, and so must a run cut short by the end of a session. Beside the report (``--out``,
 committed with it): :class:`RunRecords` keeps one small JSON record per finished run
 (``runs/<method>/seed=<s>.json``), so that a report on a fresh machine still counts the runs of
 earlier sessions and ``run`` does not train them again (:func:`unrecorded`); and
-:class:`ParkedRuns` keeps a copy of each unfinished run directory (``unfinished/<method>/
-seed=<s>``: its checkpoint, logs and config, about 1 MB), which the next ``run`` puts back
-before it resumes.
+:class:`ParkedRuns` keeps a copy of each run directory a later session still needs
+(``unfinished/<method>/seed=<s>``: its checkpoint, logs and config, about 1 MB): an unfinished
+run, which the next ``run`` puts back before it resumes, and a finished one not recorded yet.
+A run counts as finished when its logs and its last checkpoint reached the frame budget
+(:func:`run_finished`); every record and copy is written whole or not at all.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import shlex
 import shutil
@@ -41,6 +43,7 @@ from typing import Any
 import numpy as np
 from _common import write_metrics
 
+from optionrl.train.checkpoint import load_checkpoint
 from optionrl.train.loggers import read_csv_scalar
 
 RESAMPLES = 10_000
@@ -192,11 +195,71 @@ def unrecorded(jobs: Sequence[TrainJob], root: Path, records: RunRecords) -> lis
     return pending
 
 
+def checkpoint_frames(run_dir: Path) -> int:
+    """Frames of ``run_dir``'s last checkpoint (``checkpoints/last.pt``; 0 without one)."""
+    path = run_dir / "checkpoints" / "last.pt"
+    try:
+        stat = path.stat()
+    except FileNotFoundError:
+        return 0
+    return _checkpoint_frames(path, stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=512)
+def _checkpoint_frames(path: Path, mtime_ns: int, size: int) -> int:
+    """The checkpoint's frame counter; the file's identity is in the key, so a rewritten
+    checkpoint is read again (the trainer replaces ``last.pt`` by renaming a new file)."""
+    return int(load_checkpoint(path, ("counters",))["counters"]["frames"])
+
+
+def run_finished(run_dir: Path, frames: int) -> bool:
+    """Whether the run reached ``frames`` in its logs **and** in its last checkpoint. The
+    trainer logs a batch before it checkpoints, so a run stopped between the two has logs
+    ahead of its checkpoint: its resume redoes those batches, and an evaluation of its
+    checkpoint would see an earlier policy."""
+    return logged_progress(run_dir)[0] >= frames and checkpoint_frames(run_dir) >= frames
+
+
+def _staged(target: Path, stage: str) -> Path:
+    """``target``'s sibling ``.<stage>-<name>`` (hidden: no ``seed=*`` pattern matches it)."""
+    return target.with_name(f".{stage}-{target.name}")
+
+
+def replace_directory(source: Path, target: Path, ignore: Any = None) -> None:
+    """Make ``target`` a copy of ``source`` (``shutil.copytree``'s ``ignore``) so that a kill at
+    any instant loses neither: the copy is built beside ``target`` and renamed into place, and
+    the old ``target`` is set aside (``.old-<name>``) only between two renames, where
+    :func:`recover_directory` finds it."""
+    partial, old = _staged(target, "partial"), _staged(target, "old")
+    recover_directory(target)
+    if partial.exists():
+        shutil.rmtree(partial)  # an earlier copy cut short
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(source, partial, ignore=ignore)
+    if target.exists():
+        target.rename(old)
+    partial.rename(target)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def recover_directory(target: Path) -> None:
+    """Undo what a kill inside :func:`replace_directory` left: the set-aside old copy goes back
+    to ``target`` if the new one never arrived, and is deleted if it did."""
+    old = _staged(target, "old")
+    if old.is_dir():
+        if target.exists():
+            shutil.rmtree(old)
+        else:
+            old.rename(target)
+
+
 @dataclass(frozen=True)
 class ParkedRuns:
-    """Copies of unfinished run directories that outlive the machine: ``directory`` mirrors
+    """Copies of run directories that must outlive the machine: ``directory`` mirrors
     ``root`` (``directory/<method>/seed=<s>``), without videos. The checkpoint is what a resume
-    needs (it carries the logger's history too); the logs let a report show the run's progress."""
+    (or a report's evaluation) needs; it carries the logger's history too, and the logs let a
+    report show the run's progress. Every copy and restore replaces its target whole
+    (:func:`replace_directory`)."""
 
     directory: Path
     root: Path
@@ -211,46 +274,68 @@ class ParkedRuns:
         restored = []
         for job in jobs:
             copy = self.copy_of(job)
+            recover_directory(copy)
             if not copy.is_dir():
                 continue
             if not job.run_dir.exists():
-                shutil.copytree(copy, job.run_dir)
+                replace_directory(copy, job.run_dir)
                 restored.append(job.run_dir)
                 print(f"restored {job.run_dir} ({logged_progress(job.run_dir)[0]} frames)")
-            elif logged_progress(copy)[0] > logged_progress(job.run_dir)[0]:
+            elif _progress(copy) > _progress(job.run_dir):
                 print(
                     f"{copy} is ahead of {job.run_dir} but was not restored over it: move "
                     f"{job.run_dir} away to continue from the parked copy"
                 )
         return restored
 
-    def park(self, jobs: Sequence[TrainJob]) -> list[Path]:
-        """Copy each unfinished run that has a checkpoint (replacing an older copy), and each
-        finished run an unfinished job waits for (a transfer's source: its checkpoint is that
-        job's start); drop the copies of the other finished runs. Returns the parked copies."""
+    def park(self, jobs: Sequence[TrainJob], records: RunRecords) -> list[Path]:
+        """Copy each run with a checkpoint that a later session still needs: an unfinished
+        run, a finished run that ``records`` does not hold yet (the report that records it has
+        not run: a stop signal, ``park``, a failed report) and a finished run an unfinished job
+        waits for (a transfer's source: its checkpoint is that job's start). A copy further
+        along than its run directory is kept, not replaced (named). The copies of the other
+        finished runs (recorded, not waited for) are dropped. Returns the parked copies."""
+        kept = records.load()
         waited_for = {src.run_dir for job in jobs if not job.complete() for src in job.after}
         parked = []
         for job in jobs:
             copy = self.copy_of(job)
-            finished = job.complete() and job.run_dir not in waited_for
-            if not finished and not (job.run_dir / "checkpoints" / "last.pt").is_file():
-                continue  # nothing to resume from yet: keep any older copy
-            if copy.exists():
-                shutil.rmtree(copy)
-            if finished:
+            recover_directory(copy)
+            if not (job.run_dir / "checkpoints" / "last.pt").is_file():
+                continue  # nothing to resume or evaluate from: keep any older copy
+            method, seed = run_key(job.run_dir, self.root)
+            record = kept.get(method, {}).get(seed)
+            recorded = record is not None and record["frames"] >= job.frames
+            if job.complete() and recorded and job.run_dir not in waited_for:
+                shutil.rmtree(copy, ignore_errors=True)
                 continue
-            shutil.copytree(job.run_dir, copy, ignore=shutil.ignore_patterns("videos"))
+            if copy.is_dir() and _progress(copy) > _progress(job.run_dir):
+                print(
+                    f"kept {copy} ({_progress(copy)[0]} frames checkpointed): it is ahead of "
+                    f"{job.run_dir} ({_progress(job.run_dir)[0]}), which was not parked over it"
+                )
+                continue
+            replace_directory(job.run_dir, copy, ignore=shutil.ignore_patterns("videos"))
             parked.append(copy)
             print(f"parked {job.run_dir} ({logged_progress(copy)[0]} frames) in {copy}")
         return parked
 
 
+def _progress(run_dir: Path) -> tuple[int, int]:
+    """How far a run directory is: frames of its checkpoint, then of its logs."""
+    return checkpoint_frames(run_dir), logged_progress(run_dir)[0]
+
+
 def run_directories(root: Path, out: Path, pattern: str) -> list[Path]:
     """The run directories matching ``pattern`` under ``root``, and the parked copies under
     ``out``'s :data:`PARKED` of the runs ``root`` lacks (an unfinished run of an earlier
-    session, reported from its copy), sorted."""
+    session, reported from its copy), sorted. A copy a kill left set aside is recovered first
+    (:func:`recover_directory`)."""
     found = {d.relative_to(root): d for d in root.glob(pattern) if d.is_dir()}
     parked = out / PARKED
+    head, _, tail = pattern.rpartition("/")
+    for old in parked.glob(f"{head}/.old-{tail}" if head else f".old-{tail}"):
+        recover_directory(old.with_name(old.name.removeprefix(".old-")))
     for d in parked.glob(pattern):
         if d.is_dir():
             found.setdefault(d.relative_to(parked), d)
@@ -274,8 +359,8 @@ class TrainJob:
         return [*self.overrides, *budget]
 
     def complete(self) -> bool:
-        """Whether the run's logs reached its frame budget."""
-        return logged_progress(self.run_dir)[0] >= self.frames
+        """Whether the run reached its frame budget (:func:`run_finished`)."""
+        return run_finished(self.run_dir, self.frames)
 
     def ready(self) -> bool:
         """Whether every run it waits for is complete."""
@@ -295,19 +380,19 @@ def run_study(
     failed jobs. ``run``: the parked copies restored, :func:`run_queue` of the queue without the
     runs recorded finished in ``out``, then (also after a stop signal) the unfinished runs
     parked in ``out``. ``park``: only the parking."""
-    parked = ParkedRuns(out / PARKED, root)
+    parked, records = ParkedRuns(out / PARKED, root), RunRecords(out / RECORDS)
     if mode == "park":
-        parked.park(queue)
+        parked.park(queue, records)
         return []
     if mode != "run":
         return []
     parked.restore(queue)
-    pending = unrecorded(queue, root, RunRecords(out / RECORDS))
+    pending = unrecorded(queue, root, records)
     print(f"{len(pending)} jobs under {root}, {workers} at a time")
     try:
         return run_queue(pending, workers, max_minutes, log_name)
     finally:
-        parked.park(queue)
+        parked.park(queue, records)
 
 
 def run_dir_override(run_dir: Path) -> str:
@@ -332,7 +417,7 @@ def run_queue(
     max_minutes: float | None = None,
     log_name: str = "job.log",
 ) -> list[TrainJob]:
-    """Launch, ``workers`` at a time, the jobs whose logs have not reached their frame budget,
+    """Launch, ``workers`` at a time, the jobs not finished (:meth:`TrainJob.complete`),
     each as soon as a slot is free and the runs it waits for are complete (the first such job in
     ``jobs`` order); return the failed ones. A job left waiting on a run that did not complete
     (failed, or cut short by the time bound) is not started and is named. See the module

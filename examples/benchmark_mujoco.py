@@ -67,6 +67,7 @@ from _runs import (
     parse_study_args,
     run_dir_override,
     run_directories,
+    run_finished,
     run_study,
     scalar_rows,
     study_parser,
@@ -186,9 +187,10 @@ def collect(
     kept in ``out``'s records, as ``{task: {algo: [runs by seed]}}``; ``budget_of(task)`` is a
     task's frame budget.
 
-    A run that reached its budget in its directory is (re)recorded; a kept record stands for a
-    run whose directory is gone or has not caught up with it (an earlier session's result on a
-    fresh machine)."""
+    A run finished in its directory (:func:`run_finished`: logs and checkpoint at its budget; a
+    transfer starts from that checkpoint) is (re)recorded; a kept record stands for a run whose
+    directory is gone or has not caught up with it (an earlier session's result on a fresh
+    machine). The numbers come from the logs."""
     records = RunRecords(out / RECORDS)
     kept = records.load()
     dirs = {
@@ -202,7 +204,7 @@ def collect(
         run = Run.from_record(seed, record) if record is not None else None
         if (task, algo, seed) in dirs:
             local = load_run(dirs[task, algo, seed])
-            if local.complete(budget_of(task)):
+            if run_finished(dirs[task, algo, seed], budget_of(task)):
                 records.save(f"{task}/{algo}", seed, local.record())
                 run = local
             elif run is None or run.frames < local.frames:

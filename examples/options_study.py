@@ -72,6 +72,7 @@ from _runs import (
     parse_study_args,
     run_dir_override,
     run_directories,
+    run_finished,
     run_study,
     scalar_rows,
     study_parser,
@@ -184,7 +185,7 @@ def training_record(run_dir: Path, budget: int) -> dict[str, Any]:
     return {
         "frames": frames,
         "wall_minutes": minutes,
-        "complete": frames >= budget,
+        "complete": run_finished(run_dir, budget),
         "censored": passed is None,
         "frames_to_top": float(budget if passed is None else passed),
         "tasks_to_top": tasks_to_top,
@@ -356,7 +357,7 @@ def summarize_method(
     def stat(key: str) -> dict[str, Any]:
         per_seed = [done[s][key] for s in seeds]
         finite = [v for v in per_seed if v is not None and np.isfinite(v)]
-        return mean_interval(finite) | {"per_seed": per_seed}
+        return mean_interval(finite) | {"per_seed": per_seed, "defined_seeds": len(finite)}
 
     out: dict[str, Any] = {
         "label": method.label,
@@ -413,17 +414,18 @@ def collect(
                 print(f"skipping {name} seed {seed}: the protocol's seeds are {list(SEEDS)}")
                 continue
             record = kept.get(name, {}).get(seed)
+            if record is not None:
+                record["complete"] = record["frames"] >= budget
             if seed in dirs:
                 run = training_record(dirs[seed], budget)
                 if run["complete"]:
                     print(f"evaluating {dirs[seed]}", flush=True)
                     run |= cached_evaluation(dirs[seed], steps, rhythm_steps)
                     record = records.save(name, seed, run)
-                elif record is None or record["frames"] < budget:
+                elif record is None or not record["complete"]:
                     record = run
                 else:
                     print(f"{dirs[seed]} is behind its record; reporting the record", flush=True)
-            record["complete"] = record["frames"] >= budget
             found.setdefault(name, {})[seed] = record
     return found
 
@@ -576,9 +578,13 @@ def table(metrics: dict[str, Any]) -> str:
     """The headline numbers as a markdown table, one row per method."""
 
     def cell(m: dict[str, Any], fmt: str) -> str:
+        """Mean [interval], and how many seeds it rests on when some are undefined."""
         if m["mean"] is None or not np.isfinite(m["mean"]):
             return "-"
-        return f"{m['mean']:{fmt}} [{m['ci_low']:{fmt}}, {m['ci_high']:{fmt}}]"
+        text = f"{m['mean']:{fmt}} [{m['ci_low']:{fmt}}, {m['ci_high']:{fmt}}]"
+        if len(m["per_seed"]) > m["defined_seeds"]:
+            text += f" ({m['defined_seeds']} of {len(m['per_seed'])} seeds)"
+        return text
 
     lines = [
         "| method | seeds | frames to top | censored | success top | success tight "

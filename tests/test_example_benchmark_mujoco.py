@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from optionrl.apps.train import compose_config
-from optionrl.train.checkpoint import load_checkpoint
+from optionrl.train.checkpoint import load_checkpoint, save_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "benchmark_mujoco.py"
@@ -38,9 +38,15 @@ def _write_scalar(run: Path, name: str, rows: list[tuple[int, float]]) -> None:
     path.write_text("".join(f"{step},{value}\n" for step, value in rows))
 
 
+def _write_checkpoint(run: Path, frames: int) -> None:
+    save_checkpoint(run / "checkpoints" / "last.pt", {"counters": {"frames": frames}})
+
+
 def _write_run(run: Path, wall: list[tuple[int, float]], returns: list[tuple[int, float]]) -> None:
+    """Logs and the checkpoint of the last logged batch."""
     _write_scalar(run, "wall_time_min", wall)
     _write_scalar(run, "episode_return", returns)
+    _write_checkpoint(run, wall[-1][0])
 
 
 def test_bootstrap_interval_hand_checkable_cases():
@@ -198,6 +204,7 @@ def test_the_queue_starts_a_job_once_the_runs_it_waits_for_are_complete(
         time.sleep(0.2)
         if job.run_dir.name != "broken":
             _write_scalar(job.run_dir, "wall_time_min", [(job.frames, 1.0)])
+            _write_checkpoint(job.run_dir, job.frames)
         events.append(("end", job.run_dir.name))
         return 0 if job.run_dir.name != "broken" else 1
 
@@ -277,9 +284,13 @@ def test_a_finished_source_stays_parked_until_its_transfer_run_finishes(runs_mod
     source = runs.TrainJob(root / "Hopper-v5" / "ppo" / "seed=0", (), 1000)
     transfer = runs.TrainJob(root / "HopperBackward-v5" / "ppo" / "seed=0", (), 500, (source,))
     _write_run(source.run_dir, [(1000, 1.0)], [(1000, 1.0)])
-    (source.run_dir / "checkpoints").mkdir()
-    (source.run_dir / "checkpoints" / "last.pt").write_bytes(b"source")
-    parked = runs.ParkedRuns(tmp_path / "parked", root)
-    assert parked.park([source, transfer]) == [parked.copy_of(source)]
+    parked, records = runs.ParkedRuns(tmp_path / "parked", root), runs.RunRecords(tmp_path / "r")
+    records.save("Hopper-v5/ppo", 0, {"frames": 1000})  # recorded, but the transfer needs it
+    assert parked.park([source, transfer], records) == [parked.copy_of(source)]
     _write_run(transfer.run_dir, [(500, 1.0)], [(500, 1.0)])  # the transfer finished
-    assert parked.park([source, transfer]) == [] and not parked.copy_of(source).exists()
+    # the source is no longer needed; the transfer is kept until a report records it
+    assert parked.park([source, transfer], records) == [parked.copy_of(transfer)]
+    assert not parked.copy_of(source).exists()
+    records.save("HopperBackward-v5/ppo", 0, {"frames": 500})
+    assert parked.park([source, transfer], records) == []
+    assert not parked.copy_of(transfer).exists()

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from optionrl.apps.train import compose_config
+from optionrl.train.checkpoint import load_checkpoint, save_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
@@ -27,8 +28,15 @@ def _write_scalar(run: Path, name: str, rows: list[tuple[int, float]]) -> None:
     path.write_text("".join(f"{step},{value}\n" for step, value in rows))
 
 
+def _write_checkpoint(run: Path, frames: int) -> None:
+    save_checkpoint(run / "checkpoints" / "last.pt", {"counters": {"frames": frames}})
+
+
 def _write_training(run: Path, passed_at: int | None, switch_at: int | None, frames=(1, 2, 3, 4)):
+    """Logs of batches of 1000 frames ending at ``frames`` (thousands), and the checkpoint of
+    the last batch (as the trainer's, whose ``checkpoint.every`` divides the budget)."""
     steps = [1000 * f for f in frames]
+    _write_checkpoint(run, steps[-1])
     _write_scalar(run, "wall_time_min", [(s, s / 1000) for s in steps])
     _write_scalar(
         run,
@@ -211,6 +219,14 @@ def test_summary_over_seeds_keeps_every_seed_and_lists_the_incomplete_apart(stud
     assert m["collapse_after_switch"] == [None, None]
     assert m["top_option_share_final"]["mean"] == pytest.approx(0.7)
     assert "stage_switch_frames" not in study.summarize_method(runs, study.METHODS["ppo"], 4000)
+    # one seed's Spearman defined: its "interval" rests on that seed, and the table says so
+    runs[1]["two_phase_spearman"] = 0.25
+    m = study.summarize_method(runs, study.METHODS["ppoc"], budget=4000)
+    assert (
+        m["two_phase_spearman"]["defined_seeds"] == 1 and m["frames_to_top"]["defined_seeds"] == 2
+    )
+    row = study.table({"ppoc": m}).splitlines()[2]
+    assert "| 0.25 [0.25, 0.25] (1 of 2 seeds) |" in row and "(2 of 2" not in row
 
 
 def test_collect_counts_run_directories_and_the_records_of_gone_ones(
@@ -292,6 +308,7 @@ def test_the_queue_starts_nothing_once_its_time_is_up(monkeypatch, tmp_path, run
     monkeypatch.setattr(runs, "launch", lambda job, overrides, log: started.append(overrides) or 0)
     done = tmp_path / "done"
     _write_scalar(done, "wall_time_min", [(100, 1.0)])
+    _write_checkpoint(done, 100)
     jobs = [runs.TrainJob(done, ("a",), 100), runs.TrainJob(tmp_path / "new", ("b",), 100)]
     assert runs.run_queue(jobs, workers=1, max_minutes=60) == []
     # the finished run is skipped; the other gets the time that is left as its max_minutes
@@ -438,38 +455,78 @@ def test_verdicts_wait_for_the_seeds_they_compare(study):
 
 def _unfinished_run(run: Path, frames=(1, 2)) -> None:
     _write_training(run, passed_at=None, switch_at=None, frames=frames)
-    (run / "checkpoints").mkdir(parents=True, exist_ok=True)
-    (run / "checkpoints" / "last.pt").write_bytes(b"weights")
     (run / "logs" / "optionrl" / "videos").mkdir(parents=True, exist_ok=True)
     (run / "logs" / "optionrl" / "videos" / "clip.mp4").write_bytes(b"big")
 
 
 def test_unfinished_runs_are_parked_and_put_back_on_a_fresh_machine(runs_module, tmp_path):
-    """A: unfinished with a checkpoint (parked, videos left out); B: finished (its old copy
-    dropped); C: no checkpoint yet (nothing to park). On a fresh root A comes back; a run
+    """A: unfinished with a checkpoint (parked, videos left out); B: finished and recorded (its
+    old copy dropped); C: no checkpoint yet (nothing to park); D: finished, not recorded yet
+    (parked: the report that records it has not run). On a fresh root A and D come back; a run
     directory that exists is never replaced, even by a copy ahead of it."""
     runs, root = runs_module, tmp_path / "root"
-    jobs = [runs.TrainJob(root / name / "seed=0", (), 4000) for name in ("a", "b", "c")]
+    jobs = [runs.TrainJob(root / name / "seed=0", (), 4000) for name in ("a", "b", "c", "d")]
     parked = runs.ParkedRuns(tmp_path / "out" / runs.PARKED, root)
+    records = runs.RunRecords(tmp_path / "out" / runs.RECORDS)
+    records.save("b", 0, {"frames": 4000})
     _unfinished_run(jobs[0].run_dir)
     _write_training(jobs[1].run_dir, passed_at=None, switch_at=None)  # 4000 frames: finished
     (parked.copy_of(jobs[1]) / "checkpoints").mkdir(parents=True)
     _write_training(jobs[2].run_dir, passed_at=None, switch_at=None, frames=(1,))
-    assert parked.park(jobs) == [parked.copy_of(jobs[0])]
+    (jobs[2].run_dir / "checkpoints" / "last.pt").unlink()
+    _write_training(jobs[3].run_dir, passed_at=None, switch_at=None)
+    assert parked.park(jobs, records) == [parked.copy_of(jobs[0]), parked.copy_of(jobs[3])]
     copy = parked.copy_of(jobs[0])
-    assert (copy / "checkpoints" / "last.pt").read_bytes() == b"weights"
+    assert load_checkpoint(copy / "checkpoints" / "last.pt")["counters"]["frames"] == 2000
     assert runs.logged_progress(copy)[0] == 2000 and not (copy / "logs/optionrl/videos").exists()
     assert not parked.copy_of(jobs[1]).exists() and not parked.copy_of(jobs[2]).exists()
+    assert not list(parked.directory.glob("*/.*"))  # no staging directory left behind
     fresh = runs.ParkedRuns(parked.directory, tmp_path / "fresh")
     moved = [
         runs.TrainJob(tmp_path / "fresh" / j.run_dir.relative_to(root), (), 4000) for j in jobs
     ]
-    assert fresh.restore(moved) == [moved[0].run_dir]
-    assert (moved[0].run_dir / "checkpoints" / "last.pt").read_bytes() == b"weights"
+    assert fresh.restore(moved) == [moved[0].run_dir, moved[3].run_dir]
+    assert runs.checkpoint_frames(moved[0].run_dir) == 2000 and moved[3].complete()
     # parked again further on, then put back where the run directory already exists: kept
     _unfinished_run(jobs[0].run_dir, frames=(1, 2, 3))
-    parked.park(jobs)
+    parked.park(jobs, records)
     assert fresh.restore(moved) == [] and runs.logged_progress(moved[0].run_dir)[0] == 2000
+    # a run directory behind its parked copy (restarted elsewhere) is not parked over it
+    assert fresh.park(moved, records) == [fresh.copy_of(moved[3])]
+    assert runs.checkpoint_frames(parked.copy_of(jobs[0])) == 3000
+
+
+def test_a_copy_cut_short_by_a_kill_is_recovered(runs_module, tmp_path):
+    """A kill between the two renames of a replacement leaves the old copy set aside and no
+    copy: the next restore (or report) puts it back; a new copy built halfway is discarded."""
+    runs, root = runs_module, tmp_path / "root"
+    job = runs.TrainJob(root / "a" / "seed=0", (), 4000)
+    parked = runs.ParkedRuns(tmp_path / "out" / runs.PARKED, root)
+    copy = parked.copy_of(job)
+    _unfinished_run(copy)
+    copy.rename(copy.with_name(".old-seed=0"))  # the old copy set aside, the new one not in place
+    _unfinished_run(copy.with_name(".partial-seed=0"), frames=(1,))  # half-built
+    assert runs.run_directories(root, tmp_path / "out", "a/seed=*") == [copy]
+    assert runs.checkpoint_frames(copy) == 2000
+    assert parked.restore([job]) == [job.run_dir] and runs.checkpoint_frames(job.run_dir) == 2000
+    _unfinished_run(job.run_dir, frames=(1, 2, 3))
+    parked.park([job], runs.RunRecords(tmp_path / "out" / runs.RECORDS))
+    assert runs.checkpoint_frames(copy) == 3000
+    assert sorted(p.name for p in copy.parent.iterdir()) == ["seed=0"]
+
+
+def test_a_run_logged_past_its_last_checkpoint_is_not_finished(runs_module, tmp_path):
+    """The trainer logs a batch before it checkpoints: a run stopped in between has its budget
+    in the logs only; it is resumed (not skipped, recorded or evaluated) until its checkpoint
+    has the budget too."""
+    runs = runs_module
+    job = runs.TrainJob(tmp_path / "a" / "seed=0", (), 4000)
+    _write_training(job.run_dir, passed_at=None, switch_at=None)
+    assert job.complete()
+    _write_checkpoint(job.run_dir, 3000)
+    assert runs.logged_progress(job.run_dir)[0] == 4000 and not job.complete()
+    (job.run_dir / "checkpoints" / "last.pt").unlink()
+    assert runs.checkpoint_frames(job.run_dir) == 0 and not job.complete()
 
 
 def test_a_run_recorded_finished_is_not_trained_again(runs_module, tmp_path, monkeypatch):
