@@ -9,7 +9,11 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip
 if ! .venv/bin/python -c "import torch" 2>/dev/null; then
-    .venv/bin/python -m pip install -q "torch==2.13.0"
+    # the CPU build by its local version (a wheel beside the registry, as on the project's
+    # machines), else from PyTorch's CPU index (PyPI's torch 2.13.0 is the CUDA build)
+    .venv/bin/python -m pip install -q "torch==2.13.0+cpu" 2>/dev/null \
+        || .venv/bin/python -m pip install -q "torch==2.13.0" \
+            --index-url https://download.pytorch.org/whl/cpu
 fi
 .venv/bin/python -m pip install -q -e ".[dev,loggers,examples,mujoco,distributed]"
 # Hydra's Ray launcher (hydra/launcher=ray) without its cloudpickle<3 pin, which joblib 1.6 of
