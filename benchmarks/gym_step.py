@@ -14,11 +14,15 @@ rounds of ``--steps`` calls, the parts taken in turn within each round:
   algorithm);
 - ``policy_us``: the preset's acting policy on one step (sampling, no gradient);
 - ``update_us``: one minibatch update of the preset's loss (forward, backward, gradient
-  clipping, Adam) on a minibatch of ``algo.minibatch_size`` from a collected batch.
+  clipping, Adam) on a minibatch of ``algo.minibatch_size`` from a collected batch;
+- with ``--compile``, ``policy_compiled_us`` and ``update_compiled_us``: the same two with the
+  policy and the loss's forward and backward under ``torch.compile`` (what ``compile=true``
+  compiles), interleaved with the eager ones in the same rounds, compilation excluded.
 
 And derived: ``collect_frames_per_s`` = 1e6 / (env + policy), ``learn_s_per_batch`` = update x
 epochs x batch / minibatch, ``frames_per_s_bound`` = the batch over collection plus learning,
-``env_over_raw`` (what the env layers cost against the physics alone).
+``env_over_raw`` (what the env layers cost against the physics alone), and with ``--compile``
+``frames_per_s_bound_compiled`` (the same bound with the compiled policy and update).
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from optionrl.apps.experiment import build_experiment
 from optionrl.apps.train import compose_config
-from optionrl.train.trainer import loss_total
+from optionrl.train.trainer import enable_compile, loss_total
 
 
 def cpu_us_per_call(calls: dict[str, Callable[[], object]], steps: int, rounds: int) -> dict:
@@ -79,7 +83,9 @@ def _raw_stepper(env_name: str) -> Callable[[], object]:
     return step
 
 
-def measure(env_name: str, algo: str, steps: int, rounds: int) -> dict[str, Any]:
+def measure(
+    env_name: str, algo: str, steps: int, rounds: int, compiled: bool = False
+) -> dict[str, Any]:
     """The numbers of the module docstring for ``experiment=mujoco_<algo>`` on ``env_name``."""
     cfg = compose_config(
         [
@@ -106,11 +112,17 @@ def measure(env_name: str, algo: str, steps: int, rounds: int) -> dict[str, Any]
                 with torch.no_grad():
                     algorithm.policy(probe.clone())
 
-            def update() -> None:
-                optimizer.zero_grad(set_to_none=True)
+            def backward() -> None:
                 loss_total(algorithm.loss(minibatch)).backward()
-                torch.nn.utils.clip_grad_norm_(parameters, cfg.algo.max_grad_norm)
-                optimizer.step()
+
+            def updater(step: Callable[[], None]) -> Callable[[], None]:
+                def update() -> None:
+                    optimizer.zero_grad(set_to_none=True)
+                    step()
+                    torch.nn.utils.clip_grad_norm_(parameters, cfg.algo.max_grad_norm)
+                    optimizer.step()
+
+                return update
 
             parts = {
                 "raw_step_us": _raw_stepper(env_name),
@@ -118,21 +130,42 @@ def measure(env_name: str, algo: str, steps: int, rounds: int) -> dict[str, Any]
                 "env_step_us": _stepper(env),
                 "policy_us": act,
             }
+            updates = {"update_us": updater(backward)}
+            if compiled:
+                enable_compile()
+                policy = torch.compile(algorithm.policy)
+
+                def act_compiled() -> None:
+                    with torch.no_grad():
+                        policy(probe.clone())
+
+                parts["policy_compiled_us"] = act_compiled
+                updates["update_compiled_us"] = updater(torch.compile(backward))
+                for warm_up in (act_compiled, updates["update_compiled_us"]):
+                    warm_up()  # compiles
             out = cpu_us_per_call(parts, steps, rounds)
-            out |= cpu_us_per_call({"update_us": update}, max(1, steps // 10), rounds)
+            out |= cpu_us_per_call(updates, max(1, steps // 10), rounds)
     finally:
         torchrl_env.close()
         experiment.close()
     frames = cfg.collector.frames_per_batch
     updates = cfg.algo.epochs * frames / cfg.algo.minibatch_size
-    collect_s = frames * (out["env_step_us"] + out["policy_us"]) / 1e6
-    learn_s = updates * out["update_us"] / 1e6
-    return out | {
+
+    def bound(policy_us: float, update_us: float) -> float:
+        collect_s = frames * (out["env_step_us"] + policy_us) / 1e6
+        return frames / (collect_s + updates * update_us / 1e6)
+
+    derived = {
         "env_over_raw": out["env_step_us"] / out["raw_step_us"],
-        "collect_frames_per_s": frames / collect_s,
-        "learn_s_per_batch": learn_s,
-        "frames_per_s_bound": frames / (collect_s + learn_s),
+        "collect_frames_per_s": 1e6 / (out["env_step_us"] + out["policy_us"]),
+        "learn_s_per_batch": updates * out["update_us"] / 1e6,
+        "frames_per_s_bound": bound(out["policy_us"], out["update_us"]),
     }
+    if compiled:
+        derived["frames_per_s_bound_compiled"] = bound(
+            out["policy_compiled_us"], out["update_compiled_us"]
+        )
+    return out | derived
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
@@ -141,13 +174,19 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--algos", nargs="+", default=["ppo", "ppoc"])
     parser.add_argument("--steps", type=int, default=500, help="calls per part per round")
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument(
+        "--compile", action="store_true", help="also time the policy and update compiled"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     result = {
         "env": args.env,
         "threads": 1,
-        **{algo: measure(args.env, algo, args.steps, args.rounds) for algo in args.algos},
+        **{
+            algo: measure(args.env, algo, args.steps, args.rounds, args.compile)
+            for algo in args.algos
+        },
     }
     if args.json:
         print(json.dumps(result, indent=2))

@@ -12,6 +12,10 @@ seed: 0
 # torch intra-op threads: 1 is fastest for small MLPs (measured: a tiny run took 7.1 s with the
 # default threads on a loaded 2-core machine, 0.9 s with 1); raise it for big networks.
 torch_threads: 1
+# torch.compile the learner's minibatch step and (collector.backend=single) the acting policy:
+# 1.5-2.5x faster MuJoCo-preset updates and policy calls, after 15-60 s of compilation per
+# process; the same run up to floating-point rounding (docs/training.md, "Compiling").
+compile: false
 total_frames: 100_000
 # Stop after this many training iterations (null = run to total_frames); a checkpoint is written.
 max_iterations: null
@@ -82,5 +86,6 @@ hydra:
         exclude_keys: [run_dir, resume, init.checkpoint, total_frames, max_minutes,
           max_iterations, stop_when,
           collector.ray_address,
-          progress_bar, torch_threads, env.factory.physics_threads, eval.every, eval.episodes,
+          progress_bar, torch_threads, compile, env.factory.physics_threads, eval.every,
+          eval.episodes,
           eval.max_steps, checkpoint.every, checkpoint.keep_every, logger]

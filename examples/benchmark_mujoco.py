@@ -112,6 +112,9 @@ QUICK_TRANSFERS = (Transfer("HopperBackward-v5", "Hopper-v5", BACKWARD, QUICK_AL
 QUICK_TRANSFER_FRAMES = 2048
 TRANSFER_NAMES = {t.name for t in (*TRANSFERS, *QUICK_TRANSFERS)}
 QUICK_OVERRIDES = ("collector.frames_per_batch=2048", "eval.episodes=1", "eval.max_steps=100")
+# the full runs, compiled: 1.6x the eager loop's frames/s for PPO and PPOC alike (python -m
+# benchmarks.gym_step --compile), the same runs up to rounding (docs/training.md, "Compiling")
+FULL_OVERRIDES = ("compile=true",)
 
 
 @dataclass(frozen=True)
@@ -444,7 +447,7 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, dict[str, Any]]]:
             args.seeds,
             args.frames,
         )
-        transfers, transfer_frames, extra = TRANSFERS, args.transfer_frames, ()
+        transfers, transfer_frames, extra = TRANSFERS, args.transfer_frames, FULL_OVERRIDES
         root = args.root or Path("outputs") / "benchmark_mujoco"
     out = args.out or root
     changes = () if args.no_transfer else transfers

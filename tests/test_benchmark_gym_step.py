@@ -25,3 +25,18 @@ def test_one_round_reports_every_part_and_the_derived_rates(capsys):
     assert part["learn_s_per_batch"] == pytest.approx(320 * part["update_us"] / 1e6)
     bound = 2048 / (2048 / frames + part["learn_s_per_batch"])
     assert part["frames_per_s_bound"] == pytest.approx(bound)
+
+
+@pytest.mark.slow
+def test_the_compiled_parts_are_timed_beside_the_eager_ones(capsys):
+    threads = torch.get_num_threads()
+    try:
+        args = ["--algos", "ppo", "--steps", "2", "--rounds", "1", "--compile", "--json"]
+        part = benchmark.main(args)["ppo"]
+    finally:
+        torch.set_num_threads(threads)
+        torch._dynamo.reset()
+    assert part["policy_compiled_us"] > 0 and part["update_compiled_us"] > 0
+    collect_s = 2048 * (part["env_step_us"] + part["policy_compiled_us"]) / 1e6
+    bound = 2048 / (collect_s + 320 * part["update_compiled_us"] / 1e6)
+    assert part["frames_per_s_bound_compiled"] == pytest.approx(bound)

@@ -35,8 +35,8 @@ from optionrl.train.video import record_video
 def default_output(checkpoint: Path, scenario: Mapping) -> Path:
     """``outputs/eval/<run>/<Evaluator>/metrics.json``: ``<run>`` is the checkpoint's name,
     after its run directory's for a file in ``checkpoints/`` (``ppoc_last``); ``<Evaluator>``
-    the scenario's evaluator class (``rollout`` without a scenario). Never next to the checkpoint (a shipped one sits in the
-    repository)."""
+    the scenario's evaluator class (``rollout`` without a scenario). Never next to the
+    checkpoint (a shipped one sits in the repository)."""
     run = checkpoint.stem
     if checkpoint.parent.name == "checkpoints":
         run = f"{checkpoint.parent.parent.name}_{run}"

@@ -55,6 +55,7 @@ SETTINGS_KEYS = {
     "collector_backend": "collector.backend",
     "collector_workers": "collector.workers",
     "collector_overlap": "collector.overlap",
+    "compile": "compile",
     "seed": "seed",
 }
 

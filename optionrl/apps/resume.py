@@ -33,6 +33,7 @@ INVOCATION_SETTINGS = (
     "max_iterations",
     "progress_bar",
     "torch_threads",
+    "compile",  # the same run, compiled or not (docs/training.md, "Compiling")
     "env.factory.physics_threads",
     "collector.ray_address",  # where this invocation's workers run (same results anywhere)
 )

@@ -95,6 +95,7 @@ class OptionAlgoConfig(AlgoConfig):
 class TrainConfig:
     seed: int = 0
     torch_threads: int = 1
+    compile: bool = False
     total_frames: int = 100_000
     max_iterations: int | None = None
     max_minutes: float | None = None

@@ -30,8 +30,8 @@ def check_option_index(option: torch.Tensor, n_options: int) -> None:
             f"option indices must be an integer tensor, got dtype {option.dtype}; "
             "store options as int64 indices"
         )
-    if not option.numel():
-        return
+    if not option.numel() or torch.compiler.is_compiling():
+        return  # (a compiled graph cannot read the bounds without breaking in two)
     low, high = (int(v) for v in torch.aminmax(option))  # one reduction on the acting path
     if low < 0 or high >= n_options:
         raise ValueError(
@@ -93,7 +93,8 @@ class OptionEncoding(nn.Module):
 
     def forward(self, option: torch.Tensor) -> torch.Tensor:
         check_option_index(option, self.n_options)
-        return self.table[option]
+        # = self.table[option], without reading a 0-d index into Python (a compiled graph's break)
+        return nn.functional.embedding(option, self.table)
 
 
 class OptionConditionedMLP(nn.Module):

@@ -12,6 +12,7 @@ its last checkpoint left it; with ``reset_at_each_iter=True`` the continuation i
 from __future__ import annotations
 
 import difflib
+import functools
 import json
 import logging
 import signal
@@ -101,6 +102,10 @@ class TrainSettings:
     collector_workers: int = 1
     #: Collect the next batch while learning this one (``multi``, ``ray``): :mod:`~.overlap`.
     collector_overlap: bool = False
+    #: ``torch.compile`` the learner's minibatch step (the loss and its backward pass) and,
+    #: with ``collector_backend="single"``, the acting policy (TorchRL's ``compile_policy``);
+    #: see :func:`enable_compile`.
+    compile: bool = False
     seed: int = 0
     #: ``(num_envs, seed) -> env`` building one worker's env (needed by ``multi`` and ``ray``;
     #: set by ``optionrl.apps.experiment.build_experiment``).
@@ -126,6 +131,21 @@ class TrainSettings:
             raise ValueError(f"max_minutes must be > 0 or null, got {self.max_minutes}")
         if self.minibatch_size is not None and self.minibatch_size < 1:
             raise ValueError(f"minibatch_size must be >= 1 or null, got {self.minibatch_size}")
+
+
+def enable_compile() -> bool:
+    """Prepare ``torch.compile`` for training (returns True, TorchRL's ``compile_policy`` flag).
+
+    Sets inductor's ``fallback_random``: compiled sampling (actions, options, terminations)
+    then draws from torch's own generator exactly as eager code does, so a compiled run takes
+    the same random numbers as an eager one and its checkpointed RNG state resumes it; compiled
+    and eager runs then differ by floating-point rounding only (fused kernels sum in another
+    order), not bit for bit.
+    """
+    import torch._inductor.config as inductor  # (loads the compiler only when asked for)
+
+    inductor.fallback_random = True
+    return True
 
 
 def warn_if_not_logged(name: str | None, metrics: dict[str, float]) -> None:
@@ -405,9 +425,8 @@ class Trainer:
         steps = skipped = 0
         for _ in range(s.epochs):
             for index in torch.randperm(flat.numel()).split(size):
-                loss_td = self.algorithm.loss(flat[index])
                 self.optimizer.zero_grad(set_to_none=True)
-                loss_total(loss_td).backward()
+                loss_td = self._minibatch_step(flat[index])
                 max_norm = s.max_grad_norm if s.max_grad_norm is not None else float("inf")
                 grad_norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
                 if not torch.isfinite(grad_norm):
@@ -424,6 +443,20 @@ class Trainer:
             log.warning("skipped %d minibatch updates with a non-finite loss or gradient", skipped)
         metrics = {f"train/{k}": v / steps for k, v in sums.items()} if steps else {}
         return metrics | {"train/skipped_updates": float(skipped)}
+
+    def _backward(self, minibatch: TensorDictBase) -> TensorDictBase:
+        """The minibatch's loss terms, with the gradient of their total accumulated."""
+        loss_td = self.algorithm.loss(minibatch)
+        loss_total(loss_td).backward()
+        return loss_td.detach()
+
+    @functools.cached_property
+    def _minibatch_step(self) -> Callable[[TensorDictBase], TensorDictBase]:
+        """:meth:`_backward`, compiled with ``settings.compile`` (built on first use)."""
+        if not self.settings.compile:
+            return self._backward
+        enable_compile()
+        return torch.compile(self._backward)
 
     def batch_metrics(self, batch: TensorDictBase) -> dict[str, float]:
         """Episode stats, option diagnostics and env task metrics of one batch."""
@@ -472,6 +505,7 @@ class Trainer:
             total_frames=remaining,
             reset_at_each_iter=s.reset_at_each_iter,
             auto_register_policy_transforms=False,  # the apps add the option transforms
+            compile_policy=enable_compile() if s.compile else None,
         )
         if self._pending is not None:
             warm_start = self._pending.get("warm_start", False)  # (keeps this run's RNG)
