@@ -40,10 +40,10 @@ def test_the_option_paths_trace_without_graph_breaks(algo):
         torch._dynamo.reset()
 
 
-#: Two short runs: PPOC on Four Rooms (discrete actions, options), flat PPO on Pendulum
+#: Short runs: every option algorithm on Four Rooms (discrete actions), flat PPO on Pendulum
 #: (a tanh-Gaussian policy); each 2 iterations with 2 epochs of minibatches.
 SHORT_RUNS = {
-    "ppoc_four_rooms": ["experiment=tiny"],
+    **{f"{algo}_four_rooms": ["experiment=tiny", f"algo={algo}"] for algo in OPTION_ALGOS},
     "ppo_pendulum": [
         "experiment=pendulum_ppo",
         "total_frames=512",
