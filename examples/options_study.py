@@ -119,8 +119,10 @@ METHODS: dict[str, Method] = {
     ),
     "ppo_rhythm": Method("PPO, rhythm to the CPG", ("experiment=snake_ppo", RHYTHM_TO_CPG), False),
 }
-#: The deliberation margins xi of the sweep; 0.5, the preset's, is ``ppoc_until`` itself.
-XI_SWEEP = (0.01, 0.1)
+#: The deliberation margins xi of the sweep. 0.5 is the preset's (``ppoc_until`` itself), run
+#: again beside the others so that the sweep's runs share one machine (docs/options_study.md,
+#: amendment of 2026-12-20: the same seed takes another trajectory on another CPU).
+XI_SWEEP = (0.01, 0.1, 0.5)
 for _xi in XI_SWEEP:
     METHODS[f"ppoc_until_xi{_xi}"] = Method(
         f"PPOC-CPG, options on passing, xi = {_xi}",
