@@ -202,11 +202,11 @@ def checkpoint_frames(run_dir: Path) -> int:
         stat = path.stat()
     except FileNotFoundError:
         return 0
-    return _checkpoint_frames(path, stat.st_mtime_ns, stat.st_size)
+    return _checkpoint_frames(path, stat.st_ino, stat.st_mtime_ns, stat.st_size)
 
 
 @functools.lru_cache(maxsize=512)
-def _checkpoint_frames(path: Path, mtime_ns: int, size: int) -> int:
+def _checkpoint_frames(path: Path, inode: int, mtime_ns: int, size: int) -> int:
     """The checkpoint's frame counter; the file's identity is in the key, so a rewritten
     checkpoint is read again (the trainer replaces ``last.pt`` by renaming a new file)."""
     return int(load_checkpoint(path, ("counters",))["counters"]["frames"])
