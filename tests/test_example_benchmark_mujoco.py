@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fake_runs import write_checkpoint
 
 from optionrl.apps.train import compose_config
-from optionrl.train.checkpoint import load_checkpoint, save_checkpoint
+from optionrl.train.checkpoint import load_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "benchmark_mujoco.py"
@@ -38,15 +39,11 @@ def _write_scalar(run: Path, name: str, rows: list[tuple[int, float]]) -> None:
     path.write_text("".join(f"{step},{value}\n" for step, value in rows))
 
 
-def _write_checkpoint(run: Path, frames: int) -> None:
-    save_checkpoint(run / "checkpoints" / "last.pt", {"counters": {"frames": frames}})
-
-
 def _write_run(run: Path, wall: list[tuple[int, float]], returns: list[tuple[int, float]]) -> None:
     """Logs and the checkpoint of the last logged batch."""
     _write_scalar(run, "wall_time_min", wall)
     _write_scalar(run, "episode_return", returns)
-    _write_checkpoint(run, wall[-1][0])
+    write_checkpoint(run, wall[-1][0])
 
 
 def test_bootstrap_interval_hand_checkable_cases():
@@ -204,7 +201,7 @@ def test_the_queue_starts_a_job_once_the_runs_it_waits_for_are_complete(
         time.sleep(0.2)
         if job.run_dir.name != "broken":
             _write_scalar(job.run_dir, "wall_time_min", [(job.frames, 1.0)])
-            _write_checkpoint(job.run_dir, job.frames)
+            write_checkpoint(job.run_dir, job.frames)
         events.append(("end", job.run_dir.name))
         return 0 if job.run_dir.name != "broken" else 1
 

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fake_runs import write_checkpoint
 
 from optionrl.apps.train import compose_config
-from optionrl.train.checkpoint import load_checkpoint, save_checkpoint
+from optionrl.train.checkpoint import load_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
@@ -28,15 +29,11 @@ def _write_scalar(run: Path, name: str, rows: list[tuple[int, float]]) -> None:
     path.write_text("".join(f"{step},{value}\n" for step, value in rows))
 
 
-def _write_checkpoint(run: Path, frames: int) -> None:
-    save_checkpoint(run / "checkpoints" / "last.pt", {"counters": {"frames": frames}})
-
-
 def _write_training(run: Path, passed_at: int | None, switch_at: int | None, frames=(1, 2, 3, 4)):
     """Logs of batches of 1000 frames ending at ``frames`` (thousands), and the checkpoint of
     the last batch (as the trainer's, whose ``checkpoint.every`` divides the budget)."""
     steps = [1000 * f for f in frames]
-    _write_checkpoint(run, steps[-1])
+    write_checkpoint(run, steps[-1])
     _write_scalar(run, "wall_time_min", [(s, s / 1000) for s in steps])
     _write_scalar(
         run,
@@ -308,7 +305,7 @@ def test_the_queue_starts_nothing_once_its_time_is_up(monkeypatch, tmp_path, run
     monkeypatch.setattr(runs, "launch", lambda job, overrides, log: started.append(overrides) or 0)
     done = tmp_path / "done"
     _write_scalar(done, "wall_time_min", [(100, 1.0)])
-    _write_checkpoint(done, 100)
+    write_checkpoint(done, 100)
     jobs = [runs.TrainJob(done, ("a",), 100), runs.TrainJob(tmp_path / "new", ("b",), 100)]
     assert runs.run_queue(jobs, workers=1, max_minutes=60) == []
     # the finished run is skipped; the other gets the time that is left as its max_minutes
@@ -523,7 +520,7 @@ def test_a_run_logged_past_its_last_checkpoint_is_not_finished(runs_module, tmp_
     job = runs.TrainJob(tmp_path / "a" / "seed=0", (), 4000)
     _write_training(job.run_dir, passed_at=None, switch_at=None)
     assert job.complete()
-    _write_checkpoint(job.run_dir, 3000)
+    write_checkpoint(job.run_dir, 3000)
     assert runs.logged_progress(job.run_dir)[0] == 4000 and not job.complete()
     (job.run_dir / "checkpoints" / "last.pt").unlink()
     assert runs.checkpoint_frames(job.run_dir) == 0 and not job.complete()
