@@ -395,6 +395,13 @@ def run_study(
         parked.park(queue, records)
 
 
+def settle_parked(queue: Sequence[TrainJob], root: Path, out: Path) -> list[Path]:
+    """After a report has recorded the finished runs: park once more, which drops the copies
+    :func:`run_study` kept of runs finished but not yet recorded then (:meth:`ParkedRuns.park`).
+    Returns the copies still parked."""
+    return ParkedRuns(out / PARKED, root).park(queue, RunRecords(out / RECORDS))
+
+
 def run_dir_override(run_dir: Path) -> str:
     """``run_dir=`` quoted for Hydra, which would read the ``=`` of ``seed=<s>`` otherwise."""
     return f"run_dir='{run_dir}'"

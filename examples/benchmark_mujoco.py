@@ -70,6 +70,7 @@ from _runs import (
     run_finished,
     run_study,
     scalar_rows,
+    settle_parked,
     study_parser,
 )
 
@@ -461,6 +462,8 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, dict[str, Any]]]:
         return {}
     budgets = {t.name: transfer_frames for t in transfers}
     metrics = report(root, out, frames, budgets)
+    if args.mode == "run":
+        settle_parked(queue, root, out)
     print(f"wrote {out / 'learning_curves.png'}, {out / 'metrics.json'}, {out / 'table.md'}")
     if failed:
         names = ", ".join(str(j.run_dir) for j in failed)

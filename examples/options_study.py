@@ -75,6 +75,7 @@ from _runs import (
     run_finished,
     run_study,
     scalar_rows,
+    settle_parked,
     study_parser,
 )
 from matplotlib.ticker import FuncFormatter
@@ -759,6 +760,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.mode == "park":
         return {}
     metrics = report(root, out, frames, steps, rhythm_steps)
+    if args.mode == "run":
+        settle_parked(queue, root, out)
     print(f"wrote {out / 'options_study.png'}, {out / 'metrics.json'}, {out / 'table.md'}")
     if failed:
         names = ", ".join(str(j.run_dir) for j in failed)

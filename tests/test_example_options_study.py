@@ -493,6 +493,23 @@ def test_unfinished_runs_are_parked_and_put_back_on_a_fresh_machine(runs_module,
     assert runs.checkpoint_frames(parked.copy_of(jobs[0])) == 3000
 
 
+def test_the_copy_of_a_run_the_report_recorded_is_dropped(runs_module, tmp_path):
+    """``run`` parks a finished run its report has not recorded yet; once the report has
+    recorded it, :func:`settle_parked` drops that copy and keeps the unfinished one."""
+    runs, root, out = runs_module, tmp_path / "root", tmp_path / "out"
+    done, going = (runs.TrainJob(root / "m" / f"seed={s}", (), 4000) for s in (0, 1))
+    _write_training(done.run_dir, passed_at=None, switch_at=None)
+    _unfinished_run(going.run_dir)
+    parked = runs.ParkedRuns(out / runs.PARKED, root)
+    assert parked.park([done, going], runs.RunRecords(out / runs.RECORDS)) == [
+        parked.copy_of(done),
+        parked.copy_of(going),
+    ]
+    runs.RunRecords(out / runs.RECORDS).save("m", 0, {"frames": 4000})
+    assert runs.settle_parked([done, going], root, out) == [parked.copy_of(going)]
+    assert not parked.copy_of(done).exists()
+
+
 def test_a_copy_cut_short_by_a_kill_is_recovered(runs_module, tmp_path):
     """A kill between the two renames of a replacement leaves the old copy set aside and no
     copy: the next restore (or report) puts it back; a new copy built halfway is discarded."""

@@ -1,0 +1,10 @@
+- experiment=snake_ppoc
+- +stage.stages.0.until={task_passed_final:1}
+- algo.loss.termination_margin=0.5
+- ++env.factory.snake.fill_rate=3.5
+- seed=2
+- total_frames=614400
+- run_dir='outputs/options_study/ppoc_until_xi0.5/seed=2'
+- resume=auto
+- progress_bar=false
+- max_minutes=12.1
