@@ -3,7 +3,7 @@ torch_threads: 1
 compile: false
 total_frames: 614400
 max_iterations: null
-max_minutes: 12.1
+max_minutes: 13.0
 stop_when: null
 run_dir: outputs/options_study/ppoc_until_xi0.5/seed=2
 resume: auto

@@ -121,7 +121,7 @@ hydra:
     - run_dir='outputs/options_study/ppoc_until_xi0.5/seed=2'
     - resume=auto
     - progress_bar=false
-    - max_minutes=12.1
+    - max_minutes=13.0
   job:
     name: train
     chdir: null

@@ -7,4 +7,4 @@
 - run_dir='outputs/options_study/ppoc_until_xi0.5/seed=2'
 - resume=auto
 - progress_bar=false
-- max_minutes=12.1
+- max_minutes=13.0
