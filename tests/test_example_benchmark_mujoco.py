@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fake_runs import write_checkpoint
+from fake_runs import write_checkpoint, write_scalar
 
 from optionrl.apps.train import compose_config
 from optionrl.train.checkpoint import load_checkpoint
@@ -33,16 +33,10 @@ def load_example():
     return module
 
 
-def _write_scalar(run: Path, name: str, rows: list[tuple[int, float]]) -> None:
-    path = run / "logs" / "optionrl" / "scalars" / f"{name}.csv"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("".join(f"{step},{value}\n" for step, value in rows))
-
-
 def _write_run(run: Path, wall: list[tuple[int, float]], returns: list[tuple[int, float]]) -> None:
     """Logs and the checkpoint of the last logged batch."""
-    _write_scalar(run, "wall_time_min", wall)
-    _write_scalar(run, "episode_return", returns)
+    write_scalar(run, "wall_time_min", wall)
+    write_scalar(run, "episode_return", returns)
     write_checkpoint(run, wall[-1][0])
 
 
@@ -200,7 +194,7 @@ def test_the_queue_starts_a_job_once_the_runs_it_waits_for_are_complete(
         events.append(("start", job.run_dir.name))
         time.sleep(0.2)
         if job.run_dir.name != "broken":
-            _write_scalar(job.run_dir, "wall_time_min", [(job.frames, 1.0)])
+            write_scalar(job.run_dir, "wall_time_min", [(job.frames, 1.0)])
             write_checkpoint(job.run_dir, job.frames)
         events.append(("end", job.run_dir.name))
         return 0 if job.run_dir.name != "broken" else 1

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fake_runs import write_checkpoint
+from fake_runs import write_checkpoint, write_scalar
 
 from optionrl.apps.train import compose_config
 from optionrl.train.checkpoint import load_checkpoint
@@ -23,26 +23,20 @@ def study(options_study_script):
     return options_study_script
 
 
-def _write_scalar(run: Path, name: str, rows: list[tuple[int, float]]) -> None:
-    path = run / "logs" / "optionrl" / "scalars" / f"{name}.csv"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("".join(f"{step},{value}\n" for step, value in rows))
-
-
 def _write_training(run: Path, passed_at: int | None, switch_at: int | None, frames=(1, 2, 3, 4)):
     """Logs of batches of 1000 frames ending at ``frames`` (thousands), and the checkpoint of
     the last batch (as the trainer's, whose ``checkpoint.every`` divides the budget)."""
     steps = [1000 * f for f in frames]
     write_checkpoint(run, steps[-1])
-    _write_scalar(run, "wall_time_min", [(s, s / 1000) for s in steps])
-    _write_scalar(
+    write_scalar(run, "wall_time_min", [(s, s / 1000) for s in steps])
+    write_scalar(
         run,
         "task_passed_final",
         [(s, float(passed_at is not None and s >= passed_at)) for s in steps],
     )
-    _write_scalar(run, "task_count", [(s, 10.0 * i) for i, s in enumerate(steps, start=1)])
-    _write_scalar(run, "task_level", [(s, float(i)) for i, s in enumerate(steps)])
-    _write_scalar(
+    write_scalar(run, "task_count", [(s, 10.0 * i) for i, s in enumerate(steps, start=1)])
+    write_scalar(run, "task_level", [(s, float(i)) for i, s in enumerate(steps)])
+    write_scalar(
         run, "stage", [(s, float(switch_at is not None and s >= switch_at)) for s in steps]
     )
 
@@ -64,25 +58,25 @@ def test_the_option_record_finds_when_the_freed_options_collapse_for_good(study,
     _write_training(run, passed_at=2000, switch_at=2000, frames=range(1, 11))
     top = [1.0, 1.0, 0.5, 0.6, 0.97, 0.9, 0.96, 0.99, 1.0, 1.0]
     steps = [1000 * i for i in range(1, 11)]
-    _write_scalar(run, "option_usage/0", list(zip(steps, top, strict=True)))
-    _write_scalar(run, "option_usage/1", [(s, 1 - t) for s, t in zip(steps, top, strict=True)])
-    _write_scalar(run, "option_duration", [(s, float(s // 100)) for s in steps])
+    write_scalar(run, "option_usage/0", list(zip(steps, top, strict=True)))
+    write_scalar(run, "option_usage/1", [(s, 1 - t) for s, t in zip(steps, top, strict=True)])
+    write_scalar(run, "option_duration", [(s, float(s // 100)) for s in steps])
     record = study.training_record(run, budget=10_000)
     assert record["collapse_after_switch"] == 7000 - 2000
     # the last 10% of 10,000 frames: the last batch only
     assert record["top_option_share_final"] == 1.0 and record["option_duration_final"] == 100.0
     # spread in the last batch: it never stayed collapsed
-    _write_scalar(run, "option_usage/0", [(s, 0.5) for s in steps])
+    write_scalar(run, "option_usage/0", [(s, 0.5) for s in steps])
     assert study.training_record(run, budget=10_000)["collapse_after_switch"] is None
     # above 95% in every batch from 7 on, but option 0 in 7-8 and option 1 in 9-10: collapsed
     # to one option only from 9
     top = [1.0, 1.0, 0.5, 0.6, 0.97, 0.9, 0.96, 0.99, 0.02, 0.0]
-    _write_scalar(run, "option_usage/0", list(zip(steps, top, strict=True)))
-    _write_scalar(run, "option_usage/1", [(s, 1 - t) for s, t in zip(steps, top, strict=True)])
+    write_scalar(run, "option_usage/0", list(zip(steps, top, strict=True)))
+    write_scalar(run, "option_usage/1", [(s, 1 - t) for s, t in zip(steps, top, strict=True)])
     assert study.training_record(run, budget=10_000)["collapse_after_switch"] == 9000 - 2000
     # collapsed from the first free batch on (batch 3)
-    _write_scalar(run, "option_usage/0", [(s, 1.0) for s in steps])
-    _write_scalar(run, "option_usage/1", [(s, 0.0) for s in steps])
+    write_scalar(run, "option_usage/0", [(s, 1.0) for s in steps])
+    write_scalar(run, "option_usage/1", [(s, 0.0) for s in steps])
     assert study.training_record(run, budget=10_000)["collapse_after_switch"] == 3000 - 2000
     # a flat method has no option logs: nothing is added
     _write_training(tmp_path / "flat", passed_at=2000, switch_at=None)
@@ -96,9 +90,9 @@ def test_the_final_option_statistics_count_free_batches_only(study, tmp_path):
     steps = [1000 * i for i in range(1, 21)]
     _write_training(run, passed_at=2000, switch_at=19_000, frames=range(1, 21))
     top = [1.0] * 18 + [0.5, 0.9]
-    _write_scalar(run, "option_usage/0", list(zip(steps, top, strict=True)))
-    _write_scalar(run, "option_usage/1", [(s, 1 - t) for s, t in zip(steps, top, strict=True)])
-    _write_scalar(run, "option_duration", [(s, float(s // 1000)) for s in steps])
+    write_scalar(run, "option_usage/0", list(zip(steps, top, strict=True)))
+    write_scalar(run, "option_usage/1", [(s, 1 - t) for s, t in zip(steps, top, strict=True)])
+    write_scalar(run, "option_duration", [(s, float(s // 1000)) for s in steps])
     record = study.training_record(run, budget=20_000)
     assert record["top_option_share_final"] == 0.9 and record["option_duration_final"] == 20.0
     # the options never free: nothing to say about how they behaved once free
@@ -304,7 +298,7 @@ def test_the_queue_starts_nothing_once_its_time_is_up(monkeypatch, tmp_path, run
     started = []
     monkeypatch.setattr(runs, "launch", lambda job, overrides, log: started.append(overrides) or 0)
     done = tmp_path / "done"
-    _write_scalar(done, "wall_time_min", [(100, 1.0)])
+    write_scalar(done, "wall_time_min", [(100, 1.0)])
     write_checkpoint(done, 100)
     jobs = [runs.TrainJob(done, ("a",), 100), runs.TrainJob(tmp_path / "new", ("b",), 100)]
     assert runs.run_queue(jobs, workers=1, max_minutes=60) == []

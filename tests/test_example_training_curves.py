@@ -5,31 +5,25 @@ import subprocess
 import sys
 from pathlib import Path
 
+from fake_runs import write_scalar
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _write_scalar(run: Path, name: str, rows: list[tuple[int, float]]) -> None:
-    path = run / "logs" / "optionrl" / "scalars" / f"{name}.csv"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("".join(f"{step},{value}\n" for step, value in rows))
 
 
 def test_training_curves_from_logs(tmp_path):
     run = tmp_path / "run"
     frames = [1000, 2000, 3000, 4000]
-    _write_scalar(run, "task_count", list(zip(frames, [10, 25, 40, 60], strict=True)))
-    _write_scalar(run, "task_level", list(zip(frames, [0, 1, 1, 3], strict=True)))
-    _write_scalar(run, "stage", list(zip(frames, [0, 0, 1, 1], strict=True)))
+    write_scalar(run, "task_count", list(zip(frames, [10, 25, 40, 60], strict=True)))
+    write_scalar(run, "task_level", list(zip(frames, [0, 1, 1, 3], strict=True)))
+    write_scalar(run, "stage", list(zip(frames, [0, 0, 1, 1], strict=True)))
     # episodes finish only in some batches: reward per step is NaN where none ended
-    _write_scalar(run, "episode_return", [(2000, 50.0), (4000, 90.0)])
-    _write_scalar(run, "episode_length", [(2000, 100.0), (4000, 100.0)])
-    _write_scalar(
-        run, "option_usage_entropy", list(zip(frames, [1.1, 1.0, 0.1, 0.05], strict=True))
-    )
-    _write_scalar(run, "option_duration", list(zip(frames, [3.0, 5.0, 80.0, 90.0], strict=True)))
-    _write_scalar(run, "option_degenerate", list(zip(frames, [0, 0, 0, 1], strict=True)))
+    write_scalar(run, "episode_return", [(2000, 50.0), (4000, 90.0)])
+    write_scalar(run, "episode_length", [(2000, 100.0), (4000, 100.0)])
+    write_scalar(run, "option_usage_entropy", list(zip(frames, [1.1, 1.0, 0.1, 0.05], strict=True)))
+    write_scalar(run, "option_duration", list(zip(frames, [3.0, 5.0, 80.0, 90.0], strict=True)))
+    write_scalar(run, "option_degenerate", list(zip(frames, [0, 0, 0, 1], strict=True)))
     # the first batch's option was fixed by the stage: it is left out of the option health
-    _write_scalar(run, "option_forced", list(zip(frames, [1, 0, 0, 0], strict=True)))
+    write_scalar(run, "option_forced", list(zip(frames, [1, 0, 0, 0], strict=True)))
     flat = tmp_path / "flat"  # a flat PPO run: no option logs, no panel (c) entries
     for name in ("task_count", "task_level", "stage", "episode_return", "episode_length"):
         source = run / "logs" / "optionrl" / "scalars" / f"{name}.csv"
