@@ -25,7 +25,8 @@ share of the loop's wall time spent simulating; the rest is inference, GAE and t
 ``--loop EXPERIMENT --setups`` compares the ways of using the machine's cores side by side: each
 of :data:`LOOP_SETUPS` (one core; the batch's physics on 2 threads; 2 collector worker
 processes, ``collector.backend=multi``, with the learner on 1 or 2 torch threads, or on 1 with
-``collector.overlap=true``, collecting the next batch while learning) for the whole training
+``collector.overlap=true``, collecting the next batch while learning; one core and ``multi``
+with ``compile=true``) for the whole training
 loop and each of :data:`ENV_SETUPS` for the env alone (the experiment's env with random actions;
 for ``multi``, 2 processes of ``B / 2`` envs each stepping at once), ``--repeats`` times
 interleaved (setup order rotated each round, every measurement in a fresh process) so that load
@@ -164,6 +165,10 @@ LOOP_SETUPS = {
     "multi_torch2": (MULTI, 2, "multi"),  # the learner on 2 threads while the workers wait
     # the workers collect the next batch while the learner learns (optionrl/train/overlap.py)
     "multi_overlap": ([*MULTI, "collector.overlap=true"], 1, "multi"),
+    # compile=true: the learner's minibatch step under torch.compile, and with one process the
+    # acting policy too (multi's workers act eagerly; docs/training.md, "Compiling")
+    "one_core_compiled": (["compile=true"], 1, "one_core"),
+    "multi_compiled": ([*MULTI, "compile=true"], 1, "multi"),
 }
 #: Env-alone setups: name -> (processes stepping ``B / processes`` envs each, physics threads).
 ENV_SETUPS = {"one_core": (1, 1), "physics_threads": (1, 2), "multi": (2, 1)}

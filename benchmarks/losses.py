@@ -12,7 +12,12 @@ more pairs separate that cost from the option machinery's own: ``executor_vs_net
 times the executor against the actor plus one forward pass of the termination and option-policy
 networks on the same batch, ``ppoc_loss_vs_networks`` PPOCLoss against ``ClipPPOLoss`` plus a
 forward and backward pass of those two networks (their outputs summed) on the same minibatch.
-A ratio near 1 there means the rest of the gap is the networks themselves.
+A ratio near 1 there means the rest of the gap is the networks themselves. Two floors bound
+what any implementation that keeps those networks can reach: ``executor_floor_b64`` times the
+actor plus the bare MLPs of the termination and option-policy networks (their ``torchrl`` MLP
+bodies on inputs built beforehand: no option code, sigmoid, distribution or sampling) against
+the actor alone, ``ppoc_loss_floor`` ``ClipPPOLoss`` plus a forward and backward pass of those
+bare MLPs against ``ClipPPOLoss`` alone.
 
 Each pair is timed side by side: the two calls alternate (in alternating order) for
 ``--repeats`` rounds (``--repeats // 5 + 1`` for the advantage), after warm-up calls, and each
@@ -61,6 +66,8 @@ BENCHMARKS: tuple[str, ...] = (
     "ppoc_loss",
     "executor_vs_networks_b64",
     "ppoc_loss_vs_networks",
+    "executor_floor_b64",
+    "ppoc_loss_floor",
 )
 
 
@@ -89,20 +96,26 @@ def time_pair(
 
 
 def _rollout(agent, obs_dim: int, batch: int, steps: int) -> TensorDict:
+    """A [batch, steps] rollout in a collector's layout: the state of step t is the next state
+    of step t - 1 except after an episode's end (1% of the steps), where it is a reset state."""
+    next_obs = torch.randn(batch, steps, obs_dim)
+    done = torch.rand(batch, steps, 1) < 0.01
+    is_init = torch.cat([torch.rand(batch, 1, 1) < 0.01, done[:, :-1]], 1)
+    obs = torch.cat([torch.randn(batch, 1, obs_dim), next_obs[:, :-1]], 1)
+    obs = torch.where(is_init, torch.randn(batch, steps, obs_dim), obs)
     td = TensorDict(
         {
-            "observation": torch.randn(batch, steps, obs_dim),
+            "observation": obs,
             "prev_option": torch.randint(0, agent.n_options, (batch, steps)),
-            "is_init": torch.rand(batch, steps, 1) < 0.01,
+            "is_init": is_init,
         },
         batch_size=[batch, steps],
     )
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         agent.executor(td)
-    done = torch.rand(batch, steps, 1) < 0.01
     td["next"] = TensorDict(
         {
-            "observation": torch.randn(batch, steps, obs_dim),
+            "observation": next_obs,
             "reward": torch.randn(batch, steps, 1),
             "done": done,
             "terminated": done.clone(),
@@ -110,6 +123,22 @@ def _rollout(agent, obs_dim: int, batch: int, steps: int) -> TensorDict:
         batch_size=[batch, steps],
     )
     return td
+
+
+def bare_networks(
+    agent, obs: torch.Tensor, prev_option: torch.Tensor
+) -> Callable[[], torch.Tensor]:
+    """The termination and option-policy MLP bodies on ``obs`` (and w_{t-1}'s one-hot code),
+    their inputs built here, once: the arithmetic of the two networks and nothing else. The sum
+    of their outputs is returned (a scalar to backpropagate from)."""
+    termination = agent.termination.module.net  # an OptionConditionedMLP, shared layout
+    termination_input = torch.cat([obs, termination.encoding(prev_option).to(obs.dtype)], -1)
+    option_body = agent.option_policy.module.body
+
+    def forward() -> torch.Tensor:
+        return termination.body(termination_input).sum() + option_body(obs).sum()
+
+    return forward
 
 
 def run(
@@ -147,6 +176,14 @@ def run(
             agent.policy(td.clone())
 
     results["executor_vs_networks_b64"] = time_pair(executor_step, three_networks, repeats, warmup)
+    bare_step = bare_networks(agent, obs[0], prev)
+
+    def actor_and_bare_networks(td=td):
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            bare_step()
+            agent.policy(td.clone())
+
+    results["executor_floor_b64"] = time_pair(actor_and_bare_networks, actor_step, repeats, warmup)
 
     rollout = _rollout(agent, obs_dim, 8, 512)
     ours = OptionGAE.from_agent(agent, gamma=0.99, lmbda=0.95)
@@ -187,6 +224,16 @@ def run(
     results["ppoc_loss_vs_networks"] = time_pair(
         lambda: step(ppoc, minibatch), clip_and_two_networks, repeats, warmup
     )
+    bare_batch = bare_networks(agent, minibatch["observation"], batch_prev)
+
+    def clip_and_bare_networks():
+        out = clip(clip_batch)
+        agent.zero_grad()
+        (sum(v for k, v in out.items() if k.startswith("loss_")) + bare_batch()).backward()
+
+    results["ppoc_loss_floor"] = time_pair(
+        clip_and_bare_networks, lambda: step(clip, clip_batch), repeats, warmup
+    )
     return results
 
 
@@ -208,6 +255,8 @@ def _print_text(results: dict[str, dict[str, float]]) -> None:
             "ms",
             1e3,
         ),
+        "executor_floor_b64": ("actor + bare MLPs of the two nets B=64", "actor alone", "us", 1.0),
+        "ppoc_loss_floor": ("ClipPPOLoss + bare MLPs fwd+bwd [256]", "ClipPPOLoss", "ms", 1e3),
     }
     for name, (ours, theirs, unit, scale) in labels.items():
         r = results[name]

@@ -35,6 +35,20 @@ def _rollout(rng, batch, time):
     return states, next_states, options, rewards, terminated, truncated
 
 
+def _contiguous(rollout):
+    """The rollout as a collector records it: s_t = s'_{t-1} except after an episode's end,
+    where s_t is a reset state (the random draw, moved off s'_{t-1} if it fell on it)."""
+    states, next_states, *rest = rollout
+    terminated, truncated = rest[-2:]
+    states = states.copy()
+    done = terminated | truncated
+    for t in range(1, states.shape[1]):
+        before = next_states[:, t - 1]
+        reset = np.where(states[:, t] == before, (before + 1) % S, states[:, t])
+        states[:, t] = np.where(done[:, t - 1], reset, before)
+    return (states, next_states, *rest)
+
+
 def _as_tensordict(states, next_states, options, rewards, terminated, truncated):
     batch, time = states.shape
     done = terminated | truncated
@@ -97,9 +111,12 @@ def _reference(
     return adv, target, opt_adv
 
 
+@pytest.mark.parametrize("contiguous", [False, True], ids=["any_states", "collector_layout"])
 @pytest.mark.parametrize("lmbda", [0.0, 0.8, 1.0])
 @pytest.mark.parametrize("mode", ["policy", "max"])
-def test_option_gae_matches_python_loop(mode, lmbda):
+def test_option_gae_matches_python_loop(mode, lmbda, contiguous):
+    # any_states: s_t drawn apart from s'_{t-1} (equal by chance only); collector_layout: the
+    # states repeat but after resets, so Q and pi_Omega at s_t come from the next-state pass
     rng = np.random.default_rng(1)
     tables = (
         rng.normal(size=(S, K, A)),
@@ -109,6 +126,8 @@ def test_option_gae_matches_python_loop(mode, lmbda):
     )
     agent = tabular_agent(*tables)
     rollout = _rollout(rng, batch=2, time=7)
+    if contiguous:
+        rollout = _contiguous(rollout)
     td = _as_tensordict(*rollout)
     gamma = 0.9
     estimator = OptionGAE.from_agent(
@@ -151,6 +170,43 @@ def test_option_gae_honours_the_behaviour_overrides(termination_enabled, fixed_o
         behaviour_option=fixed_option,
     )
     np.testing.assert_allclose(td["advantage"].squeeze(-1), adv, rtol=1e-5, atol=1e-6)
+
+
+class _RowCounter(torch.nn.Module):
+    """Wraps a part's network to record how many rows each call evaluates."""
+
+    def __init__(self, module):
+        super().__init__()
+        self.module, self.rows = module, []
+
+    def forward(self, *inputs):
+        self.rows.append(inputs[0].shape[:-1].numel())
+        return self.module(*inputs)
+
+
+def test_option_gae_evaluates_the_networks_once_per_distinct_state(monkeypatch):
+    # collector layout, 2 envs x 7 steps, 3 episode ends (env 0 at t = 2 and 4, env 1 at t = 1):
+    # the current states needing their own pass are t = 0 (2 rows) and the 3 after the ends
+    rng = np.random.default_rng(4)
+    tables = tuple(rng.normal(size=shape) for shape in [(S, K, A), (S, K), (S, K), (S, K)])
+    agent = tabular_agent(*tables)
+    rollout = _contiguous(_rollout(rng, batch=2, time=7))
+    critic = _RowCounter(agent.critic.module)
+    option_policy = _RowCounter(agent.option_policy.module)
+    monkeypatch.setattr(agent.critic, "module", critic)
+    monkeypatch.setattr(agent.option_policy, "module", option_policy)
+    td = OptionGAE.from_agent(agent, gamma=0.9, lmbda=0.8)(_as_tensordict(*rollout))
+    assert critic.rows == [14, 5] and option_policy.rows == [14, 5]  # next states, fresh ones
+    adv, target, opt_adv = _reference(tables, rollout, 0.9, 0.8, "policy")
+    np.testing.assert_allclose(td["advantage"].squeeze(-1), adv, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(td["value_target"].squeeze(-1), target, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(td["option_advantage"].squeeze(-1), opt_adv, rtol=1e-5, atol=1e-6)
+    # a state that differs from the stored next state by one feature is evaluated on its own
+    td = _as_tensordict(*rollout)
+    td["observation"][1, 3, 0] += 0.5
+    critic.rows.clear()
+    OptionGAE.from_agent(agent, gamma=0.9, lmbda=0.8)(td)
+    assert critic.rows == [14, 6]
 
 
 def test_truncation_bootstraps_but_termination_does_not():

@@ -20,12 +20,19 @@ is the ``("next", obs)`` entry. The recursion is TorchRL's GAE recursion with
 ``state_value = Q(s_t, w_t)`` and ``next_state_value = U(s_{t+1}, w_t)``, evaluated by
 :func:`gae_scan`; with one option it is TorchRL's GAE up to float round-off (V = Q, so U = Q
 for any beta).
+
+In a collector's rollout the state of step t is the next state of step t - 1, except at t = 0
+and after a reset, so Q and pi_Omega are evaluated once per distinct state
+(:func:`fresh_steps`, :func:`from_next_states`), as TorchRL's ``shifted`` value estimation
+does, but with the repetition checked (exact comparison of the stored observations) rather
+than assumed: 3 network passes over the rollout instead of 5.
+
 Input: a tensordict whose last batch dimension is time (TorchRL collector layout).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -89,6 +96,48 @@ def gae_scan(
         shift *= 2
     advantage = advantage.unsqueeze(-1)
     return advantage, advantage + value
+
+
+def fresh_steps(tensordict: TensorDictBase, obs_keys: Sequence[str]) -> torch.Tensor:
+    """Boolean mask [*B, T]: True where s_t is not s'_{t-1}, the next state stored one step
+    earlier (compared exactly over every entry of ``obs_keys``), and at t = 0.
+
+    Time is the last batch dimension. In a collector's rollout only t = 0 and the steps after a
+    reset are fresh; in shuffled or hand-made data any step may be.
+    """
+    batch = tensordict.batch_size
+    time_dim, steps = len(batch) - 1, batch[-1]
+    fresh = torch.ones(batch, dtype=torch.bool, device=tensordict.device)
+    if steps < 2:
+        return fresh
+    repeated = torch.ones_like(fresh.narrow(time_dim, 1, steps - 1))
+    next_td = tensordict.get("next")
+    for key in dict.fromkeys(obs_keys):
+        now = tensordict.get(key).narrow(time_dim, 1, steps - 1)
+        before = next_td.get(key).narrow(time_dim, 0, steps - 1)
+        repeated &= (now == before).reshape(*repeated.shape, -1).all(-1)
+    fresh.narrow(time_dim, 1, steps - 1).copy_(~repeated)
+    return fresh
+
+
+def from_next_states(
+    next_values: torch.Tensor,
+    fresh: torch.Tensor,
+    evaluate: Callable[[torch.Tensor], torch.Tensor],
+) -> torch.Tensor:
+    """f(s_t) [*B, T, ...] from ``next_values`` = f(s'_t): f(s'_{t-1}) where the state repeats,
+    ``evaluate(fresh)`` (f at the rows ``fresh`` selects, in order) where it does not.
+
+    Equal to evaluating f at every s_t up to float round-off (a network's output for one row
+    does not depend on the rest of its batch but for the order of a sum).
+    """
+    time_dim = fresh.ndim - 1
+    steps = fresh.shape[-1]
+    values = torch.empty_like(next_values)
+    if steps > 1:
+        values.narrow(time_dim, 1, steps - 1).copy_(next_values.narrow(time_dim, 0, steps - 1))
+    values[fresh] = evaluate(fresh).to(values.dtype)
+    return values
 
 
 def check_state_value_mode(mode: str) -> None:
@@ -283,6 +332,37 @@ class OptionGAE(nn.Module):
             return q[..., self.behaviour.fixed_option]
         return self.terms.v_value(tensordict, q, self.state_value)
 
+    def _values(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, ...]:
+        """Q(s_t, .), Q(s_{t+1}, .), V(s_t) and the behaviour's V(s_{t+1}), each network
+        evaluated at the next states and at the fresh current states only."""
+        next_td = tensordict.get("next")
+        critic, option_policy = self.terms.critic, self.terms.option_policy
+        q_next = self.terms.q_values(next_td)
+        # pi_Omega(. | s) may read Q(s, .) (epsilon-greedy): its states include the critic's
+        fresh = fresh_steps(tensordict, [*critic.observation_keys, *option_policy.observation_keys])
+
+        def rows(obs_keys: Sequence[str], mask: torch.Tensor) -> list[torch.Tensor]:
+            return [tensordict.get(k)[mask] for k in obs_keys]
+
+        q = from_next_states(
+            q_next, fresh, lambda mask: critic.values(rows(critic.observation_keys, mask))
+        )
+        if self.state_value == "max":
+            v, v_next = q.max(-1).values, q_next.max(-1).values
+        else:
+            probs_next = self.terms.option_dist(next_td, q_next).probs
+            probs = from_next_states(
+                probs_next,
+                fresh,
+                lambda mask: (
+                    option_policy.dist(rows(option_policy.observation_keys, mask), q[mask]).probs
+                ),
+            )
+            v, v_next = state_value(q, probs, "policy"), state_value(q_next, probs_next, "policy")
+        if self.behaviour is not None and self.behaviour.fixed_option is not None:
+            v_next = q_next[..., self.behaviour.fixed_option]
+        return q, q_next, v, v_next
+
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if tensordict.batch_dims < 1:
@@ -293,10 +373,8 @@ class OptionGAE(nn.Module):
         tk = self.tensor_keys
         next_td = tensordict.get("next")
         option = tensordict.get(tk.option)
-        q = self.terms.q_values(tensordict)
-        q_next = self.terms.q_values(next_td)
+        q, q_next, v, v_next = self._values(tensordict)
         beta_next = self._behaviour_beta(next_td, option)
-        v_next = self._behaviour_state_value(next_td, q_next)
         u_next = (1.0 - beta_next) * gather_option(q_next, option) + beta_next * v_next
         q_taken = gather_option(q, option)
 
@@ -315,7 +393,7 @@ class OptionGAE(nn.Module):
             next_td.get(tk.done),
             next_td.get(tk.terminated),
         )
-        option_advantage = q_taken - self.terms.v_value(tensordict, q, self.state_value)
+        option_advantage = q_taken - v
         tensordict.set(tk.advantage, advantage)
         tensordict.set(tk.value_target, value_target)
         tensordict.set(tk.option_advantage, option_advantage.unsqueeze(-1))
