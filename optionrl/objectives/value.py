@@ -107,12 +107,14 @@ def fresh_steps(tensordict: TensorDictBase, obs_keys: Sequence[str]) -> torch.Te
     """
     batch = tensordict.batch_size
     time_dim, steps = len(batch) - 1, batch[-1]
-    fresh = torch.ones(batch, dtype=torch.bool, device=tensordict.device)
+    keys = list(dict.fromkeys(obs_keys))
+    device = tensordict.get(keys[0]).device if keys else tensordict.device
+    fresh = torch.ones(batch, dtype=torch.bool, device=device)
     if steps < 2:
         return fresh
     repeated = torch.ones_like(fresh.narrow(time_dim, 1, steps - 1))
     next_td = tensordict.get("next")
-    for key in dict.fromkeys(obs_keys):
+    for key in keys:
         now = tensordict.get(key).narrow(time_dim, 1, steps - 1)
         before = next_td.get(key).narrow(time_dim, 0, steps - 1)
         repeated &= (now == before).reshape(*repeated.shape, -1).all(-1)
