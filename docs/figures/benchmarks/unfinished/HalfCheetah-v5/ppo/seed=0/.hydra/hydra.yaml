@@ -120,7 +120,7 @@ hydra:
     - resume=auto
     - progress_bar=false
     - compile=true
-    - max_minutes=17.0
+    - max_minutes=125.0
   job:
     name: train
     chdir: null
