@@ -197,13 +197,20 @@ class OptionValueTerms(nn.Module):
         return self.option_policy.dist(observations(tensordict, obs_keys), q)
 
     def v_value(
-        self, tensordict: TensorDictBase, q: torch.Tensor, mode: StateValueMode
+        self,
+        tensordict: TensorDictBase,
+        q: torch.Tensor,
+        mode: StateValueMode,
+        probs: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """V(s) held constant (no gradient), from ``q`` = Q(s, .) at the same states."""
+        """V(s) held constant (no gradient), from ``q`` = Q(s, .) at the same states and
+        ``probs`` = pi_Omega(. | s) (evaluated here if not given)."""
         q = q.detach()
         if mode == "max":
             return q.max(-1).values
-        return state_value(q, self.option_dist(tensordict, q).probs.detach(), mode)
+        if probs is None:
+            probs = self.option_dist(tensordict, q).probs
+        return state_value(q, probs.detach(), mode)
 
 
 class OptionGAE(nn.Module):
@@ -328,11 +335,13 @@ class OptionGAE(nn.Module):
             return torch.zeros(option.shape, dtype=torch.get_default_dtype(), device=option.device)
         return self.terms.beta(tensordict, option)
 
-    def _behaviour_state_value(self, tensordict: TensorDictBase, q: torch.Tensor) -> torch.Tensor:
+    def _behaviour_state_value(
+        self, tensordict: TensorDictBase, q: torch.Tensor, probs: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """V(s), or Q(s, fixed) where the behaviour has a fixed option."""
         if self.behaviour is not None and self.behaviour.fixed_option is not None:
             return q[..., self.behaviour.fixed_option]
-        return self.terms.v_value(tensordict, q, self.state_value)
+        return self.terms.v_value(tensordict, q, self.state_value, probs)
 
     def _values(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, ...]:
         """Q(s_t, .), Q(s_{t+1}, .), V(s_t) and the behaviour's V(s_{t+1}), each network
@@ -349,9 +358,8 @@ class OptionGAE(nn.Module):
         q = from_next_states(
             q_next, fresh, lambda mask: critic.values(rows(critic.observation_keys, mask))
         )
-        if self.state_value == "max":
-            v, v_next = q.max(-1).values, q_next.max(-1).values
-        else:
+        probs = probs_next = None
+        if self.state_value == "policy":
             probs_next = self.terms.option_dist(next_td, q_next).probs
             probs = from_next_states(
                 probs_next,
@@ -360,9 +368,8 @@ class OptionGAE(nn.Module):
                     option_policy.dist(rows(option_policy.observation_keys, mask), q[mask]).probs
                 ),
             )
-            v, v_next = state_value(q, probs, "policy"), state_value(q_next, probs_next, "policy")
-        if self.behaviour is not None and self.behaviour.fixed_option is not None:
-            v_next = q_next[..., self.behaviour.fixed_option]
+        v = self.terms.v_value(tensordict, q, self.state_value, probs)
+        v_next = self._behaviour_state_value(next_td, q_next, probs_next)
         return q, q_next, v, v_next
 
     @torch.no_grad()
