@@ -450,7 +450,10 @@ def test_mujoco_preset_trains_checkpoints_resumes_and_evaluates_with_its_statist
         experiment.close()
 
 
-def test_optionrl_eval_uses_the_saved_statistics_and_does_not_update_them(tmp_path, monkeypatch):
+@pytest.mark.parametrize("exploration", ["deterministic", "random"])
+def test_optionrl_eval_uses_the_saved_statistics_and_does_not_update_them(
+    tmp_path, monkeypatch, exploration
+):
     run(compose_config(["experiment=mujoco_ppo", *SMOKE, f"run_dir={tmp_path}"]))
     ckpt = tmp_path / "checkpoints" / "last.pt"
     saved = load_checkpoint(ckpt)["env_task_state"]
@@ -464,7 +467,12 @@ def test_optionrl_eval_uses_the_saved_statistics_and_does_not_update_them(tmp_pa
 
     monkeypatch.setattr(eval_app, "evaluate", recording_evaluate)
     with initialize_config_module(config_module="optionrl.conf", version_base="1.3"):
-        overrides = [f"checkpoint={ckpt}", "episodes=1", "max_steps=20"]
+        overrides = [
+            f"checkpoint={ckpt}",
+            "episodes=1",
+            "max_steps=20",
+            f"exploration={exploration}",
+        ]
         cfg = compose("eval", overrides=[*overrides, f"output={tmp_path / 'm.json'}"])
         metrics = eval_app.run_eval(cfg)
     assert "eval/episode_return" in metrics and len(seen) == 2

@@ -6,7 +6,8 @@ the checkpoint's env config, e.g. ``+env_overrides.num_envs=1``) changes the eva
 Without a scenario the policy is rolled out on the checkpoint's env (mean episode return, and for
 an option agent its option behaviour: usage, termination and switch rates, duration and run
 length of the options); ``exploration=random`` samples every distribution instead of taking its
-mode (the behaviour of the policy as it was trained). A
+mode (the behaviour of the policy as it was trained). Either way the env's observation and reward
+statistics are the checkpoint's and stay frozen: an evaluation never moves them. A
 scenario (``conf/scenario/<name>.yaml``) brings its own ``env_overrides`` and an ``evaluator``
 (``_target_``) called as ``evaluator(env, policy, out_dir) -> metrics``; it writes its figures
 next to ``metrics.json`` (default ``outputs/eval/<run>/<scenario>/``). The env's task state
@@ -31,6 +32,7 @@ from optionrl.apps.checks import ensure_writable_file
 from optionrl.apps.experiment import CHECKPOINT_POLICY_SECTIONS, experiment_from_state
 from optionrl.apps.schema import ConfigError
 from optionrl.apps.train import seed_everything
+from optionrl.normalization import freeze_normalization
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.trainer import evaluate
 from optionrl.train.video import record_video
@@ -93,6 +95,7 @@ def run_eval(cfg: DictConfig) -> dict[str, float]:
     experiment, _ = experiment_from_state(
         state, path, env_overrides, seed=int(cfg.seed), restore_task=not overrides
     )
+    freeze_normalization(experiment.env)  # (a random rollout would update them otherwise)
     policy = experiment.algorithm.policy
     try:
         if scenario:
