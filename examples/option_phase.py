@@ -72,7 +72,7 @@ MAX_TOP_SHARE = 0.95
 PERIODIC_BAND_POWER = 0.5
 BAND = 0.25  # band_power: within +-25% of the peak frequency
 EDGE = 20  # steps dropped at an episode's end (the Hilbert transform's end effect)
-TRACE_STEPS = 150  # steps of x_t drawn per run
+TRACE_STRIDES = 6  # strides of x_t drawn per run (20 to 400 steps)
 BAND_NULLS = 200  # rotations behind the figure's null band
 COLUMNS = 4  # runs per row of the figure
 
@@ -282,7 +282,7 @@ def _verdict(result: dict[str, Any]) -> str:
 
 def plot(results: dict[str, dict[str, Any]], bins: int, path: Path) -> None:
     """Per run, two panels one above the other (``COLUMNS`` runs a row): P(option 0 | phase)
-    with the null's 95% band, and the first ``TRACE_STEPS`` kept steps of x_t under the options."""
+    with the null's 95% band, and the first ``TRACE_STRIDES`` strides of x_t under the options."""
     columns = min(COLUMNS, len(results))
     rows = -(-len(results) // columns)
     fig, axes = plt.subplots(2 * rows, columns, figsize=(4.0 * columns, 5.6 * rows), squeeze=False)
@@ -306,9 +306,10 @@ def plot(results: dict[str, dict[str, Any]], bins: int, path: Path) -> None:
             f"{_verdict(result)}",
             fontsize=9,
         )
-        x = data["gait"].x[:TRACE_STEPS]
+        shown = int(np.clip(TRACE_STRIDES * result["steps_per_cycle"], 20, 400))
+        x = data["gait"].x[:shown]
         t = np.arange(len(x))
-        trace.plot(t, x, color="k", lw=1)
+        trace.plot(t, x, ".-", color="k", lw=1, ms=3)
         for k in range(n_options):
             trace.fill_between(
                 t,
