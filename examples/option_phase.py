@@ -72,7 +72,8 @@ MAX_TOP_SHARE = 0.95
 PERIODIC_BAND_POWER = 0.5
 BAND = 0.25  # band_power: within +-25% of the peak frequency
 EDGE = 20  # steps dropped at an episode's end (the Hilbert transform's end effect)
-TRACE_STRIDES = 6  # strides of x_t drawn per run (20 to 400 steps)
+TRACE_STRIDES = 6  # strides of x_t drawn per run (20 to 400 steps) ...
+TRACE_START = 200  # ... from this kept step on (if there are enough)
 BAND_NULLS = 200  # rotations behind the figure's null band
 COLUMNS = 4  # runs per row of the figure
 
@@ -282,7 +283,7 @@ def _verdict(result: dict[str, Any]) -> str:
 
 def plot(results: dict[str, dict[str, Any]], bins: int, path: Path) -> None:
     """Per run, two panels one above the other (``COLUMNS`` runs a row): P(option 0 | phase)
-    with the null's 95% band, and the first ``TRACE_STRIDES`` strides of x_t under the options."""
+    with the null's 95% band, and ``TRACE_STRIDES`` strides of x_t under the options."""
     columns = min(COLUMNS, len(results))
     rows = -(-len(results) // columns)
     fig, axes = plt.subplots(2 * rows, columns, figsize=(4.0 * columns, 5.6 * rows), squeeze=False)
@@ -307,21 +308,17 @@ def plot(results: dict[str, dict[str, Any]], bins: int, path: Path) -> None:
             fontsize=9,
         )
         shown = int(np.clip(TRACE_STRIDES * result["steps_per_cycle"], 20, 400))
-        x = data["gait"].x[:shown]
-        t = np.arange(len(x))
+        first = max(0, min(TRACE_START, len(data["gait"].x) - shown))
+        x = data["gait"].x[first : first + shown]
+        t = first + np.arange(len(x))
         trace.plot(t, x, ".-", color="k", lw=1, ms=3)
-        for k in range(n_options):
-            trace.fill_between(
-                t,
-                0,
-                1,
-                where=data["option"][: len(x)] == k,
-                step="mid",
-                alpha=0.3,
-                transform=trace.get_xaxis_transform(),
-                color=f"C{k}",
-                label=f"option {k}",
-            )
+        option = data["option"][first : first + shown]
+        starts = np.flatnonzero(np.diff(option, prepend=-1))  # each stretch of one option
+        for start, end in zip(starts, [*starts[1:], len(option)], strict=True):
+            k = int(option[start])
+            trace.axvspan(first + start - 0.5, first + end - 0.5, color=f"C{k}", alpha=0.3, lw=0)
+        for k in range(n_options):  # (legend entries)
+            trace.axvspan(first, first, color=f"C{k}", alpha=0.3, lw=0, label=f"option {k}")
         trace.set_xlabel("kept step", fontsize=8)
         trace.set_title(
             f"{result['steps_per_cycle']:.1f} steps per stride, option runs of "
