@@ -3,7 +3,7 @@ torch_threads: 1
 compile: true
 total_frames: 1000000
 max_iterations: null
-max_minutes: 13.0
+max_minutes: 115.0
 stop_when: null
 run_dir: outputs/benchmarks/mujoco/HalfCheetah-v5/dac/seed=1
 resume: auto

@@ -120,7 +120,7 @@ hydra:
     - resume=auto
     - progress_bar=false
     - compile=true
-    - max_minutes=13.0
+    - max_minutes=115.0
   job:
     name: train
     chdir: null

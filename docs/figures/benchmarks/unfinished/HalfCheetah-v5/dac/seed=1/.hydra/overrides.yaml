@@ -6,4 +6,4 @@
 - resume=auto
 - progress_bar=false
 - compile=true
-- max_minutes=13.0
+- max_minutes=115.0
