@@ -48,6 +48,7 @@ Writes ``option_phase.png`` (per run: the option's probability over the phase wi
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -155,11 +156,18 @@ def phase_bin(phase: np.ndarray, bins: int) -> np.ndarray:
     return np.minimum((phase / (2 * np.pi) * bins).astype(np.int64), bins - 1)
 
 
-def explained_share(option: np.ndarray, bin_index: np.ndarray, n_options: int, bins: int) -> float:
-    """``U = I(W; B) / H(W)`` of the module docstring (0 when one option takes every step)."""
-    counts = np.bincount(option * bins + bin_index, minlength=n_options * bins).reshape(
+def option_phase_counts(
+    option: np.ndarray, bin_index: np.ndarray, n_options: int, bins: int
+) -> np.ndarray:
+    """Steps per (option, phase bin), shape ``(n_options, bins)``."""
+    return np.bincount(option * bins + bin_index, minlength=n_options * bins).reshape(
         n_options, bins
     )
+
+
+def explained_share(option: np.ndarray, bin_index: np.ndarray, n_options: int, bins: int) -> float:
+    """``U = I(W; B) / H(W)`` of the module docstring (0 when one option takes every step)."""
+    counts = option_phase_counts(option, bin_index, n_options, bins)
     per_option = counts.sum(1)
     if np.count_nonzero(per_option) < 2:  # H(W) = 0 exactly (not a rounding residue of it)
         return 0.0
@@ -191,11 +199,11 @@ def rotation_null(
     )
 
 
-def usage_by_phase(option: np.ndarray, bin_index: np.ndarray, n_options: int, bins: int):
+def usage_by_phase(
+    option: np.ndarray, bin_index: np.ndarray, n_options: int, bins: int
+) -> np.ndarray:
     """``P(w | b)``, shape ``(n_options, bins)`` (NaN for an empty bin)."""
-    joint = np.bincount(option * bins + bin_index, minlength=n_options * bins).reshape(
-        n_options, bins
-    )
+    joint = option_phase_counts(option, bin_index, n_options, bins)
     with np.errstate(invalid="ignore"):
         return joint / joint.sum(0, keepdims=True)
 
@@ -236,7 +244,7 @@ def roll_out(run_dir: Path, steps: int, seed: int) -> tuple[Rollout, int, float]
     return rollout, n_options, float(state["counters"]["frames"])
 
 
-def analyse(rollout: Rollout, n_options: int, args) -> dict[str, Any]:
+def analyse(rollout: Rollout, n_options: int, args: argparse.Namespace) -> dict[str, Any]:
     """The module docstring's numbers for one rollout."""
     gait = gait_phase(rollout.observation, rollout.episode, args.burn_in)
     option = rollout.option[gait.kept].astype(np.int64)
