@@ -66,6 +66,7 @@ from optionrl.apps.train import seed_everything
 from optionrl.normalization import freeze_normalization
 from optionrl.train.algorithms import OPTION_ALGORITHMS
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+from optionrl.train.diagnostics import option_stats
 
 ALPHA = 0.01
 MIN_SHARE = 0.10
@@ -208,40 +209,38 @@ def usage_by_phase(
         return joint / joint.sum(0, keepdims=True)
 
 
-def run_lengths(option: np.ndarray, episode: np.ndarray) -> float:
-    """Mean steps per stretch of one option within an episode."""
-    breaks = (option[1:] != option[:-1]) | (episode[1:] != episode[:-1])
-    return len(option) / (1 + int(breaks.sum()))
-
-
-def roll_out(run_dir: Path, steps: int, seed: int) -> tuple[Rollout, int, float]:
-    """``(rollout, n_options, frames trained)`` of ``run_dir``'s last checkpoint, rolled out in
-    rounds of at most 1000 steps (each starting with a reset) until ``steps`` are collected."""
+def roll_out(run_dir: Path, steps: int, seed: int) -> tuple[Rollout, int, dict[str, float]]:
+    """``(rollout, n_options, summary)`` of ``run_dir``'s last checkpoint, rolled out in rounds
+    of at most 1000 steps (each starting with a reset) until ``steps`` are collected; ``summary``
+    holds the frames trained and the rollout's mean option run length (``option_run_length`` of
+    :func:`~optionrl.train.diagnostics.option_stats`: a run ends at a switch or an episode
+    start)."""
     seed_everything(seed)  # the policy's samples (the env is seeded by load_policy)
     experiment, state = load_policy(run_dir / "checkpoints" / "last.pt", seed=seed)
     try:
         n_options = experiment.algorithm.n_options
         freeze_normalization(experiment.env)
-        parts = []
+        rounds = []
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            while sum(len(p.option) for p in parts) < steps:
-                td = experiment.env.rollout(
-                    min(1000, steps), experiment.algorithm.policy, break_when_any_done=False
-                )
-                start = parts[-1].episode[-1] + 1 if parts else 0
-                parts.append(
-                    Rollout(
-                        observation=td.get("observation").reshape(td.shape[0], -1).numpy(),
-                        option=td.get(keys.OPTION).reshape(-1).numpy(),
-                        episode=start + np.cumsum(td.get(keys.IS_INIT).reshape(-1).numpy()) - 1,
+            while sum(td.numel() for td in rounds) < steps:
+                rounds.append(
+                    experiment.env.rollout(
+                        min(1000, steps), experiment.algorithm.policy, break_when_any_done=False
                     )
                 )
     finally:
         experiment.close()
+    td = torch.cat(rounds, dim=0)  # (every round's first step is an episode start: is_init)
     rollout = Rollout(
-        *(np.concatenate([getattr(p, f) for p in parts]) for f in Rollout.__annotations__)
+        observation=td.get("observation").reshape(td.shape[0], -1).numpy(),
+        option=td.get(keys.OPTION).reshape(-1).numpy(),
+        episode=np.cumsum(td.get(keys.IS_INIT).reshape(-1).numpy()) - 1,
     )
-    return rollout, n_options, float(state["counters"]["frames"])
+    summary = {
+        "frames": float(state["counters"]["frames"]),
+        "run_length": option_stats(td, n_options)["option_run_length"],
+    }
+    return rollout, n_options, summary
 
 
 def analyse(rollout: Rollout, n_options: int, args: argparse.Namespace) -> dict[str, Any]:
@@ -259,7 +258,6 @@ def analyse(rollout: Rollout, n_options: int, args: argparse.Namespace) -> dict[
         "kept_steps": len(option),
         "usage": usage.tolist(),
         "top_share": float(usage.max()),
-        "run_length": run_lengths(rollout.option, rollout.episode),
         "steps_per_cycle": gait.steps_per_cycle,
         "band_power": gait.band_power,
         "explained_share": share,
@@ -367,8 +365,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     torch.set_num_threads(1)
     results = {}
     for label, run in zip(labels, args.runs, strict=True):
-        rollout, n_options, frames = roll_out(run, args.steps, args.seed)
-        results[label] = {"run_dir": str(run), "frames": frames} | analyse(rollout, n_options, args)
+        rollout, n_options, summary = roll_out(run, args.steps, args.seed)
+        results[label] = {"run_dir": str(run), **summary} | analyse(rollout, n_options, args)
         r = results[label]
         print(
             f"{label}: top share {r['top_share']:.2f}, runs of {r['run_length']:.1f} steps, "

@@ -21,6 +21,8 @@ before each evaluation and restored by :func:`optionrl.apps.experiment.load_poli
 Deterministic rollouts (``DETERMINISTIC``/``MODE``/``MEAN``: the trainer's evaluation,
 ``optionrl-eval``, the snake's scenarios) normalise with frozen statistics, and :meth:`freeze`
 (or :func:`freeze_normalization` on a whole env) freezes them for any rollout.
+:func:`optionrl.train.trainer.evaluate` freezes them (:func:`frozen_normalization`) whatever its
+``exploration``: an evaluation never moves the statistics it is judged with.
 
 Compared with Gymnasium >= 0.26's ``NormalizeReward``, which multiplies the running return by
 ``1 - terminated`` of the *current* step (the terminal step's return is its reward alone) and
@@ -33,6 +35,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import torch
@@ -385,3 +388,18 @@ def freeze_normalization(env: EnvBase, frozen: bool = True) -> int:
     for transform in found:
         transform.frozen = frozen
     return len(found)
+
+
+@contextmanager
+def frozen_normalization(env: EnvBase) -> Iterator[None]:
+    """Freeze every normaliser in ``env`` for the block, then put back each one's own flag (a
+    normaliser frozen before the block stays frozen after it)."""
+    found = list(normalization_transforms(env))
+    before = [transform.frozen for transform in found]
+    for transform in found:
+        transform.frozen = True
+    try:
+        yield
+    finally:
+        for transform, frozen in zip(found, before, strict=True):
+            transform.frozen = frozen

@@ -134,13 +134,6 @@ def test_decision_on_options_that_follow_the_phase_and_on_options_that_do_not(ph
     assert result["top_share"] > 0.95
 
 
-def test_run_lengths_end_at_changes_and_episode_starts(phase_script):
-    option = np.array([0, 0, 1, 1, 1, 1, 0])
-    episode = np.array([0, 0, 0, 0, 1, 1, 1])
-    # stretches: [0 0] [1 1] | [1 1] [0]: 7 steps / 4 runs
-    assert phase_script.run_lengths(option, episode) == pytest.approx(7 / 4)
-
-
 def test_bad_runs_are_refused_before_any_rollout(phase_script, tmp_path, capsys):
     with pytest.raises(SystemExit):
         phase_script.main(["--runs", str(tmp_path), "--out", str(tmp_path / "out")])
@@ -188,6 +181,7 @@ def test_end_to_end_on_a_tiny_dac_run(phase_script, tmp_path):
     result = saved["runs"]["DAC"]
     assert result["steps"] >= 600 and result["frames"] == 128
     assert sum(result["usage"]) == pytest.approx(1.0)
+    assert 1.0 <= result["run_length"] <= result["steps"]
     assert 0.0 <= result["explained_share"] <= 1.0 and 0 < result["p_value"] <= 1
     assert saved["protocol"]["alpha"] == phase_script.ALPHA
     # the rollout is seeded (env and policy samples): the same command gives the same numbers

@@ -21,6 +21,7 @@ import torch
 from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf, open_dict
 from torchrl.envs import ExplorationType, GymWrapper, SerialEnv, set_exploration_type
+from torchrl.envs.utils import RandomPolicy
 
 from optionrl.apps import eval as eval_app
 from optionrl.apps.builders import build_env
@@ -262,6 +263,26 @@ def test_frozen_statistics_normalise_but_do_not_update():
     assert scaling.stats.count.item() > state["transform4"]["count"].item()
     env.close()
     raw_env.close()
+
+
+@pytest.mark.parametrize("exploration", [ExplorationType.RANDOM, ExplorationType.DETERMINISTIC])
+def test_evaluate_never_moves_the_statistics_and_puts_back_the_flags(exploration):
+    cfg = env_cfg(scripted_factory(4), normalize_observations=True, scale_rewards=True)
+    with open_dict(cfg):
+        cfg.reward_gamma = 0.99
+    env = build_env(cfg, n_options=None, seed=0)
+    env.rollout(10, break_when_any_done=False)  # training: the statistics move
+    obs_norm, scaling = normalizers(env)
+    scaling.freeze()  # frozen by its owner before the evaluation: stays frozen after it
+    state = collect_task_state(env)
+    metrics = evaluate(env, RandomPolicy(env.action_spec), max_steps=10, exploration=exploration)
+    assert metrics["eval/episodes"] >= 1
+    assert_same_state(state, collect_task_state(env))
+    assert not obs_norm.frozen and scaling.frozen
+    count = obs_norm.stats("observation").count.item()
+    env.rollout(3)  # training again: the unfrozen one moves
+    assert obs_norm.stats("observation").count.item() == pytest.approx(count + 3 + 1)
+    env.close()
 
 
 def test_evaluating_with_statistics_never_restored_warns():

@@ -97,6 +97,19 @@ def test_option_stats_hand_computed():
     assert stats["option_usage_entropy"] == pytest.approx(1.0776, abs=1e-4)
 
 
+def test_option_run_length_ends_at_switches_and_at_episode_starts():
+    # one trajectory of two episodes; the second starts under the option the first ended with
+    option = torch.tensor([0, 0, 1, 1, 1, 1, 0])
+    is_init = torch.tensor([1, 0, 0, 0, 1, 0, 0], dtype=torch.bool)
+    termination = torch.tensor([0, 0, 1, 0, 0, 0, 1], dtype=torch.bool)
+    batch = TensorDict(
+        {"is_init": is_init.unsqueeze(-1), "termination": termination, "option": option},
+        batch_size=[7],
+    )
+    # runs: [0 0] [1 1] | [1 1] [0]: 7 steps / 4 runs
+    assert option_stats(batch, n_options=2)["option_run_length"] == pytest.approx(7 / 4)
+
+
 def test_option_run_length_ignores_terminations_that_keep_the_option():
     batch = make_option_batch()
     # env 0's termination at t=2 picks option 0 again; its new episode at t=4 takes option 1

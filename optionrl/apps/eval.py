@@ -32,7 +32,6 @@ from optionrl.apps.checks import ensure_writable_file
 from optionrl.apps.experiment import CHECKPOINT_POLICY_SECTIONS, experiment_from_state
 from optionrl.apps.schema import ConfigError
 from optionrl.apps.train import seed_everything
-from optionrl.normalization import freeze_normalization
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.trainer import evaluate
 from optionrl.train.video import record_video
@@ -95,7 +94,6 @@ def run_eval(cfg: DictConfig) -> dict[str, float]:
     experiment, _ = experiment_from_state(
         state, path, env_overrides, seed=int(cfg.seed), restore_task=not overrides
     )
-    freeze_normalization(experiment.env)  # (a random rollout would update them otherwise)
     policy = experiment.algorithm.policy
     try:
         if scenario:

@@ -29,6 +29,7 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
+from optionrl.normalization import frozen_normalization
 from optionrl.stages import StageSchedule
 from optionrl.train.algorithms import Algorithm
 from optionrl.train.checkpoint import (
@@ -196,9 +197,11 @@ def evaluate(
     mean return and length of finished episodes. Rolls ``max_steps`` steps at a time until
     ``min_episodes`` have finished (at most ``min_episodes`` rounds); if none finished, reports
     the partial return of the rollout. With ``n_options``, also the option behaviour over every
-    step rolled (:func:`~optionrl.train.diagnostics.option_stats`, as ``eval/option_...``)."""
+    step rolled (:func:`~optionrl.train.diagnostics.option_stats`, as ``eval/option_...``).
+    The env's normalisation statistics are frozen for the rollouts, under any ``exploration``
+    (:func:`~optionrl.normalization.frozen_normalization`)."""
     returns, lengths, rollouts = [], [], []
-    with torch.no_grad(), set_exploration_type(exploration):
+    with torch.no_grad(), set_exploration_type(exploration), frozen_normalization(env):
         for _ in range(max(min_episodes, 1)):
             td = env.rollout(max_steps, policy, break_when_any_done=False)
             rollouts.append(td)
