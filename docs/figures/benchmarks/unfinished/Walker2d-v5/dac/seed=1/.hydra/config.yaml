@@ -3,7 +3,7 @@ torch_threads: 1
 compile: true
 total_frames: 1000000
 max_iterations: null
-max_minutes: 23.9
+max_minutes: 21.0
 stop_when: null
 run_dir: outputs/benchmarks/mujoco/Walker2d-v5/dac/seed=1
 resume: auto
