@@ -3,7 +3,7 @@ torch_threads: 1
 compile: true
 total_frames: 1000000
 max_iterations: null
-max_minutes: 33.9
+max_minutes: 21.0
 stop_when: null
 run_dir: outputs/benchmarks/mujoco/HalfCheetah-v5/dac/seed=2
 resume: auto

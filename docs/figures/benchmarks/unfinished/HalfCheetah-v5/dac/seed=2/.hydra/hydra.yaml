@@ -120,7 +120,7 @@ hydra:
     - resume=auto
     - progress_bar=false
     - compile=true
-    - max_minutes=33.9
+    - max_minutes=21.0
   job:
     name: train
     chdir: null

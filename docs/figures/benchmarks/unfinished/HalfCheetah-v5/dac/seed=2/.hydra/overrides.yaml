@@ -6,4 +6,4 @@
 - resume=auto
 - progress_bar=false
 - compile=true
-- max_minutes=33.9
+- max_minutes=21.0
