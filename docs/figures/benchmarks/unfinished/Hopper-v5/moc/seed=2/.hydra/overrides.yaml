@@ -1,9 +1,0 @@
-- experiment=mujoco_moc
-- env.factory.env_name=Hopper-v5
-- seed=2
-- total_frames=1000000
-- run_dir='outputs/benchmarks/mujoco/Hopper-v5/moc/seed=2'
-- resume=auto
-- progress_bar=false
-- compile=true
-- max_minutes=34.0
