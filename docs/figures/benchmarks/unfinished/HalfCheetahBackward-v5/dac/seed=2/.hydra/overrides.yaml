@@ -1,0 +1,11 @@
+- experiment=mujoco_dac
+- env.factory.env_name=HalfCheetah-v5
+- +env.factory.forward_reward_weight=-1.0
+- init.checkpoint='outputs/benchmarks/mujoco/HalfCheetah-v5/dac/seed=2/checkpoints/last.pt'
+- seed=2
+- total_frames=500000
+- run_dir='outputs/benchmarks/mujoco/HalfCheetahBackward-v5/dac/seed=2'
+- resume=auto
+- progress_bar=false
+- compile=true
+- max_minutes=29.8

@@ -1,9 +1,0 @@
-- experiment=mujoco_ppoc
-- env.factory.env_name=Walker2d-v5
-- seed=2
-- total_frames=1000000
-- run_dir='outputs/benchmarks/mujoco/Walker2d-v5/ppoc/seed=2'
-- resume=auto
-- progress_bar=false
-- compile=true
-- max_minutes=18.6
