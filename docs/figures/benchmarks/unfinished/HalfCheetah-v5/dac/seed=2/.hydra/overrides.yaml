@@ -1,9 +1,0 @@
-- experiment=mujoco_dac
-- env.factory.env_name=HalfCheetah-v5
-- seed=2
-- total_frames=1000000
-- run_dir='outputs/benchmarks/mujoco/HalfCheetah-v5/dac/seed=2'
-- resume=auto
-- progress_bar=false
-- compile=true
-- max_minutes=21.0
