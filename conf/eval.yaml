@@ -20,6 +20,12 @@ hydra:
     dir: .
   output_subdir: null
 env_overrides: null
+# The checkpoint's config is built only if each callable it names (`_target_`) is one optionrl's
+# own configs use (optionrl/apps/trust.py). For a checkpoint of your own env, name its factory:
+# trusted_targets=[mypkg.make_env]; trust_checkpoint=true builds a file you made yourself
+# unchecked (docs/training.md, "What optionrl trusts").
+trusted_targets: []
+trust_checkpoint: false
 # video=true also writes video.mp4 next to metrics.json: `video_steps` deterministic steps of the
 # policy, from the env's render_frame() hook (the snake: first snake, goal marked; offscreen GL:
 # MUJOCO_GL=egl or osmesa)

@@ -39,6 +39,13 @@ resume: null
 init:
   checkpoint: null
   fresh_task_state: false
+# A config read from a file (resume=: the checkpoint's config and saved overrides) is built
+# only if each callable it names (`_target_`) is one optionrl's own configs use or one this
+# command line names (optionrl/apps/trust.py); add your own with trusted_targets=[pkg.make_env],
+# or trust_checkpoint=true for a file you made yourself (docs/training.md, "What optionrl
+# trusts"). Settings of this invocation: a resume never takes them from the file.
+trusted_targets: []
+trust_checkpoint: false
 progress_bar: true
 
 collector:
@@ -71,6 +78,10 @@ eval:
   max_steps: 1000 # steps per eval rollout
 
 hydra:
+  # run_dir's checks and lock before Hydra writes into it (optionrl/apps/run_dir.py)
+  callbacks:
+    run_dir:
+      _target_: optionrl.apps.run_dir.RunDirCallback
   run:
     dir: ${run_dir}
   sweep:
@@ -86,6 +97,6 @@ hydra:
         exclude_keys: [run_dir, resume, init.checkpoint, total_frames, max_minutes,
           max_iterations, stop_when,
           collector.ray_address,
-          progress_bar, torch_threads, compile, env.factory.physics_threads, eval.every,
+          progress_bar, torch_threads, compile, trusted_targets, trust_checkpoint, env.factory.physics_threads, eval.every,
           eval.episodes,
           eval.max_steps, checkpoint.every, checkpoint.keep_every, logger]

@@ -47,7 +47,7 @@ def test_multirun_sweep_runs_every_job(tmp_path):
         "seed=0,1",
         "total_frames=64",
         "eval.every=0",
-        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+        f"run_dir={tmp_path / 'sweep'}",
     ]
     result = subprocess.run(
         [*cmd, *args], cwd=tmp_path, capture_output=True, text=True, timeout=300

@@ -13,6 +13,10 @@ scenario (``conf/scenario/<name>.yaml``) brings its own ``env_overrides`` and an
 next to ``metrics.json`` (default ``outputs/eval/<run>/<scenario>/``). The env's task state
 (e.g. the curriculum level) is restored from the checkpoint unless ``env_overrides`` replaced
 the env config by hand. ``video=true`` adds ``video.mp4`` there (:mod:`optionrl.train.video`).
+
+The checkpoint's config is built only if every callable it names is trusted
+(:mod:`optionrl.apps.trust`): ``trusted_targets=[pkg.make_env]`` adds your own, and
+``trust_checkpoint=true`` trusts the whole file (one you made yourself).
 """
 
 from __future__ import annotations
@@ -49,10 +53,11 @@ def default_output(checkpoint: Path, scenario: Mapping) -> Path:
     return Path("outputs") / "eval" / run / name / "metrics.json"
 
 
-def check_scenario_env(scenario: Mapping, train_cfg: DictConfig, checkpoint: Path) -> None:
-    """A scenario's ``requires_env`` (an env factory ``_target_``) must be the checkpoint's."""
+def check_scenario_env(scenario: Mapping, train_cfg: Mapping, checkpoint: Path) -> None:
+    """A scenario's ``requires_env`` (an env factory ``_target_``) must be the checkpoint's
+    (``train_cfg``: its saved config, a plain mapping)."""
     required = scenario.get("requires_env") if scenario else None
-    trained_on = train_cfg.env.factory.get("_target_")
+    trained_on = train_cfg["env"]["factory"].get("_target_")
     if required and trained_on != required:
         raise ConfigError(
             f"scenario {scenario['evaluator']['_target_'].rsplit('.', 1)[-1]} needs the env "
@@ -85,14 +90,20 @@ def run_eval(cfg: DictConfig) -> dict[str, float]:
         )
     path = Path(cfg.checkpoint)
     state = load_checkpoint(path, CHECKPOINT_POLICY_SECTIONS)
-    check_scenario_env(scenario, OmegaConf.create(state["config"]), path)
+    check_scenario_env(scenario, state["config"], path)
     output = ensure_writable_file(cfg.output or default_output(path, scenario), "output")
     overrides = cfg.get("env_overrides")
     env_overrides = OmegaConf.merge(scenario.get("env_overrides") or {}, overrides or {})
     torch.set_num_threads(int(cfg.torch_threads))
     seed_everything(int(cfg.seed))
     experiment, _ = experiment_from_state(
-        state, path, env_overrides, seed=int(cfg.seed), restore_task=not overrides
+        state,
+        path,
+        env_overrides,
+        seed=int(cfg.seed),
+        restore_task=not overrides,
+        trusted_targets=list(cfg.trusted_targets),
+        trust_checkpoint=bool(cfg.trust_checkpoint),
     )
     policy = experiment.algorithm.policy
     try:

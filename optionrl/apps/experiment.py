@@ -10,7 +10,7 @@ the algorithm, the schedule and the checkpoint's compatibility record.
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ from torchrl.envs import EnvBase
 
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, compat_signature
 from optionrl.apps.options import OptionTable
+from optionrl.apps.trust import check_trusted_config
 from optionrl.stages import StageSchedule
 from optionrl.train.algorithms import (
     Algorithm,
@@ -161,11 +162,21 @@ def load_policy(
     *,
     seed: int = 0,
     restore_task: bool = True,
+    trusted_targets: Iterable[str] = (),
+    trust_checkpoint: bool = False,
 ) -> tuple[Experiment, dict[str, Any]]:
     """``(experiment, checkpoint state)`` of a checkpoint file (:func:`experiment_from_state`)."""
     path = Path(checkpoint)
     state = load_checkpoint(path, CHECKPOINT_POLICY_SECTIONS)
-    return experiment_from_state(state, path, env_overrides, seed=seed, restore_task=restore_task)
+    return experiment_from_state(
+        state,
+        path,
+        env_overrides,
+        seed=seed,
+        restore_task=restore_task,
+        trusted_targets=trusted_targets,
+        trust_checkpoint=trust_checkpoint,
+    )
 
 
 def experiment_from_state(
@@ -175,11 +186,21 @@ def experiment_from_state(
     *,
     seed: int = 0,
     restore_task: bool = True,
+    trusted_targets: Iterable[str] = (),
+    trust_checkpoint: bool = False,
 ) -> tuple[Experiment, dict[str, Any]]:
     """The experiment of a loaded checkpoint (from ``source``): its env config merged with
     ``env_overrides`` (seeded ``seed``), the weights, the stage (and its behaviour overrides)
     and, if ``restore_task``, the env's task state (e.g. the curriculum level). The returned
-    state's ``config`` is the merged one."""
+    state's ``config`` is the merged one.
+
+    The saved config is built only if it names no callable outside
+    :data:`~optionrl.apps.trust.TRUSTED_TARGETS` and ``trusted_targets``
+    (:func:`~optionrl.apps.trust.check_trusted_config`; ``trust_checkpoint`` skips the check);
+    ``env_overrides`` are the caller's own and are not checked."""
+    check_trusted_config(
+        state["config"], source, trusted_targets=trusted_targets, trust_checkpoint=trust_checkpoint
+    )
     cfg = OmegaConf.create(state["config"])
     if env_overrides:
         cfg.env = OmegaConf.merge(cfg.env, env_overrides)

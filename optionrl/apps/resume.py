@@ -36,6 +36,8 @@ INVOCATION_SETTINGS = (
     "compile",  # the same run, compiled or not (docs/training.md, "Compiling")
     "env.factory.physics_threads",
     "collector.ray_address",  # where this invocation's workers run (same results anywhere)
+    "trusted_targets",  # whom this invocation trusts: never read from the file (apps/trust.py)
+    "trust_checkpoint",
 )
 #: Keys whose default came with a later optionrl: what to add to resume a run saved before.
 CHANGED_DEFAULTS = {

@@ -103,6 +103,8 @@ class TrainConfig:
     run_dir: str = "outputs"
     resume: str | None = None
     init: InitConfig = field(default_factory=InitConfig)
+    trusted_targets: list[str] = field(default_factory=list)  # optionrl/apps/trust.py
+    trust_checkpoint: bool = False  # build a file's config unchecked (one you made yourself)
     progress_bar: bool = True
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
@@ -185,4 +187,16 @@ def check_ranges(cfg: DictConfig) -> None:
     if not hidden or any(width < 1 for width in hidden):
         raise ConfigError(
             f"algo.hidden must list layer widths >= 1 (e.g. [64, 64]), got {hidden!r}"
+        )
+
+
+def check_budget(cfg: DictConfig) -> None:
+    """``total_frames`` must hold one batch (``collector.frames_per_batch``); checked on the
+    run's final config (on ``resume=``, the saved batch size), before anything is built."""
+    total, batch = cfg.total_frames, cfg.collector.frames_per_batch
+    if total < batch:
+        raise ConfigError(
+            f"total_frames={total} is smaller than collector.frames_per_batch={batch}: the run "
+            f"would not collect one batch; raise total_frames to at least {batch} or lower "
+            "collector.frames_per_batch"
         )

@@ -37,7 +37,9 @@ from optionrl.apps.checks import ensure_writable_dir
 from optionrl.apps.experiment import build_experiment
 from optionrl.apps.options import with_option_count
 from optionrl.apps.resume import check_resume_config, checkpoint_to_resume, merge_overrides
-from optionrl.apps.schema import ConfigError, check_ranges, register_schemas
+from optionrl.apps.run_dir import RunDirLock, check_fresh_run_dir
+from optionrl.apps.schema import ConfigError, check_budget, check_ranges, register_schemas
+from optionrl.apps.trust import check_trusted_config, check_trusted_overrides, config_targets
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.loggers import make_logger
 from optionrl.train.trainer import CHECKPOINT_SECTIONS, WARM_START_SECTIONS
@@ -76,11 +78,29 @@ def reconcile_resume(
     """The config (and overrides) of a resumed run: the saved run's overrides with
     ``overrides`` on top, recomposed, and checked against the saved config (refused where a
     resume may not change). Without both lists (a caller that passed a composed config only, or
-    a checkpoint migrated from format 1) ``cfg`` itself is checked."""
+    a checkpoint migrated from format 1) ``cfg`` itself is checked.
+
+    What comes from the file is checked before it is used (:mod:`optionrl.apps.trust`): the
+    saved config and overrides, then the config they compose. Callables that ``cfg`` (this
+    invocation's own config) names are trusted, as are ``cfg.trusted_targets``."""
     saved_overrides = state.get("overrides")
+    trusting = bool(cfg.trust_checkpoint)
+    trusted = config_targets(OmegaConf.to_container(cfg, resolve=True)) | set(cfg.trusted_targets)
+    check_trusted_config(
+        state["config"], source, trusted_targets=trusted, trust_checkpoint=trusting
+    )
     if saved_overrides is not None and overrides is not None:
+        if not trusting:
+            check_trusted_overrides(saved_overrides, source)
         overrides = merge_overrides(saved_overrides, overrides)
         cfg = with_option_count(compose_config(overrides))
+        if not trusting:
+            check_trusted_config(
+                OmegaConf.to_container(cfg, resolve=True),
+                source,
+                trusted_targets=trusted,
+                what="the config its saved overrides compose",
+            )
     check_resume_config(state["config"], OmegaConf.to_container(cfg, resolve=True), source)
     return cfg, overrides
 
@@ -90,14 +110,24 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, fl
 
     ``overrides`` are the command-line overrides that composed ``cfg`` (the app passes them);
     they are saved in the checkpoints, and on resume they are applied on top of the saved run's.
+    The run holds its run_dir's lock throughout (:mod:`optionrl.apps.run_dir`): a second run
+    there is refused, and so is a fresh run where a run's checkpoint already is.
     """
     check_ranges(cfg)
     cfg = with_option_count(cfg)
     run_dir = ensure_writable_dir(output_dir(cfg), "run_dir")
+    with RunDirLock.acquire(run_dir):
+        check_fresh_run_dir(run_dir, cfg.resume)
+        return _run(cfg, overrides, run_dir)
+
+
+def _run(cfg: DictConfig, overrides: Sequence[str] | None, run_dir: Path) -> dict[str, float]:
+    """:func:`run` in a checked ``run_dir`` that this process holds."""
     resume_from = checkpoint_to_resume(cfg.resume, run_dir)
     state = load_checkpoint(resume_from, CHECKPOINT_SECTIONS) if resume_from else None
     if state is not None:
         cfg, overrides = reconcile_resume(cfg, overrides, state, resume_from)
+    check_budget(cfg)
     init_from, source = None, OmegaConf.select(cfg, "init.checkpoint")
     if source and state is None:
         init_from = load_checkpoint(source, WARM_START_SECTIONS)
