@@ -136,7 +136,11 @@ def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBa
         base = ParallelEnv(int(env_cfg.num_envs), factory)
     else:
         raise ValueError(f"env.batching must be one of {BATCHING}, got {batching!r}")
-    transforms = [DoubleToFloat()] if _has_float64(base) else []
+    from optionrl.train.env_checks import FiniteObservations
+
+    # first of all: a NaN observation is reported naming the env before anything uses it
+    transforms = [FiniteObservations.after(base, env_cfg.factory.get("_target_"))]
+    transforms += [DoubleToFloat()] if _has_float64(base) else []
     transforms += [instantiate(t) for t in env_cfg.get("transforms") or []]
     transforms += [*observation_norm, StepCounter(), RewardSum(), *reward_scaling]
     if n_options is not None:

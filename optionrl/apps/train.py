@@ -162,12 +162,21 @@ def _run(cfg: DictConfig, overrides: Sequence[str] | None, run_dir: Path) -> dic
 
 @hydra.main(config_path="pkg://optionrl.conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    """Hydra entry point; returns the last episode return (for sweepers that optimise it)."""
+    """Hydra entry point; returns the last episode return (for sweepers that optimise it).
+
+    Exit codes: 1 for bad input and for a run that ended early by a fault
+    (:class:`~optionrl.train.trainer.RunAborted`), ``128 + signum`` after a stop signal (also
+    when a second one stopped the run at once); each with its message and no traceback."""
+    from optionrl.train.trainer import RunAborted
+
     try:
         metrics = run(cfg, overrides=list(HydraConfig.get().overrides.task))
     except (ConfigError, CheckpointError) as err:  # bad input: the message says it all
         log.error("%s", err)
         sys.exit(1)
+    except RunAborted as err:  # the message says what is lost and how to continue
+        log.error("%s", err)
+        sys.exit(err.exit_code)
     if "stopped_by_signal" in metrics:
         sys.exit(128 + int(metrics["stopped_by_signal"]))
     return float(metrics.get("eval/episode_return", metrics.get("episode_return", float("nan"))))

@@ -26,16 +26,28 @@ its policy samples from) is :func:`worker_seeds` of the run seed. Workers ignore
 SIGTERM from the moment they start (a Ctrl-C or ``kill`` of the process group reaches only the
 main process's graceful stop, :mod:`optionrl.train.signals`), and exit when the main process
 shuts them down or dies (their pipe to it closes).
+
+A worker that dies (``kill -9``, the out-of-memory killer, a crash) ends the run with
+:class:`CollectorWorkerDied`, naming its index, PID and exit code or signal: TorchRL's own
+reports of it (a ``BrokenPipeError``, "At least one process failed", a failed ``close()`` of the
+workers that ignore SIGTERM) are turned into that error, and the other workers are killed at
+once, since their batch is of no use without the dead one's. A worker whose env returns a
+non-finite observation (:mod:`optionrl.train.env_checks`) reports that message to the main
+process before it exits, and the error carries it.
 """
 
 from __future__ import annotations
 
 import logging
 import random
+import shutil
 import signal
+import tempfile
+import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from multiprocessing import resource_tracker
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -47,6 +59,7 @@ from torchrl.envs import EnvBase
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from optionrl.train.checkpoint import rng_state, set_rng_state
+from optionrl.train.env_checks import NonFiniteObservation
 from optionrl.train.signals import STOP_SIGNALS
 from optionrl.train.task_hooks import (
     collect_task_state,
@@ -61,6 +74,35 @@ BACKENDS = ("single", "multi", "ray")
 WORKER_BACKENDS = ("multi", "ray")
 #: Attribute values :func:`plain_attributes` mirrors into the workers' policies.
 PLAIN_TYPES = (bool, int, float, str, type(None))
+#: Seconds an IPC error waits for the worker process behind it to be seen dead (a closed pipe
+#: can be noticed before the process has been reaped).
+WORKER_DEATH_PATIENCE_S = 2.0
+#: In a worker process: the file where it reports the fault that ends it (set by WorkerEnv).
+_WORKER_FAULT_REPORT: dict[str, Path] = {}
+
+
+class CollectorWorkerDied(RuntimeError):
+    """A collector worker process ended while the run needed it."""
+
+    def __init__(self, index: int, pid: int | None, exitcode: int, report: str | None = None):
+        self.index, self.pid, self.exitcode = index, pid, exitcode
+        if exitcode < 0:
+            try:
+                how = f"was killed by {signal.Signals(-exitcode).name}"
+            except ValueError:
+                how = f"was killed by signal {-exitcode}"
+        else:
+            how = f"exited with code {exitcode}"
+        cause = (
+            f". {report}"
+            if report
+            else "; if the system killed it (out of memory), lower env.num_envs or "
+            "collector.workers."
+        )
+        super().__init__(
+            f"Collector worker {index} (PID {pid}) {how} while the run used it "
+            f"(collector.backend=multi); the other workers were stopped{cause}"
+        )
 
 
 # ---------------------------------------------------------------------------- in the workers
@@ -108,10 +150,20 @@ class WorkerEnv:
     """Picklable env factory of one worker: seeds the worker's global generators with ``seed``,
     then builds ``make_env(num_envs, seed)`` (the env is seeded by ``make_env``)."""
 
-    def __init__(self, make_env: Callable[[int, int], EnvBase], num_envs: int, seed: int) -> None:
+    def __init__(
+        self,
+        make_env: Callable[[int, int], EnvBase],
+        num_envs: int,
+        seed: int,
+        fault_report: Path | None = None,
+    ) -> None:
         self.make_env, self.num_envs, self.seed = make_env, num_envs, seed
+        #: Where the worker writes the message of a fault that ends it (:class:`WorkerCollector`).
+        self.fault_report = fault_report
 
     def __call__(self) -> EnvBase:
+        if self.fault_report is not None:
+            _WORKER_FAULT_REPORT["path"] = self.fault_report
         seed_globals(self.seed)
         return self.make_env(self.num_envs, self.seed)
 
@@ -126,7 +178,21 @@ def plain_attributes(module: nn.Module) -> dict[str, dict[str, Any]]:
 
 
 class WorkerCollector(Collector):
-    """TorchRL's ``Collector``, run in each worker, plus the calls the trainer makes there."""
+    """TorchRL's ``Collector``, run in each worker, plus the calls the trainer makes there.
+
+    A non-finite observation ends the worker with exit code 1 and its message written to the
+    worker's fault report (when it has one: :class:`WorkerEnv`), not with a traceback.
+    """
+
+    def iterator(self) -> Iterator[TensorDictBase]:
+        try:
+            yield from super().iterator()
+        except NonFiniteObservation as err:
+            report = _WORKER_FAULT_REPORT.get("path")
+            if report is None:
+                raise
+            report.write_text(str(err))
+            raise SystemExit(1) from None
 
     def worker_state(self) -> dict[str, Any]:
         return {"task_state": collect_task_state(self.env), "rng": rng_state()}
@@ -211,9 +277,10 @@ class WorkerHooks:
                 values.setdefault(key[-1], []).append(batch.get(key).float().mean().item())
         return {name: sum(v) / len(v) for name, v in values.items()}
 
-    def shutdown(self, *args: Any, **kwargs: Any) -> None:
-        """Read the workers' state one last time (for the final checkpoint), then stop them."""
-        if self._final_state is None and not self.workers_closed:
+    def shutdown(self, *args: Any, read_state: bool = True, **kwargs: Any) -> None:
+        """Read the workers' state one last time (for the final checkpoint; not without
+        ``read_state``), then stop them."""
+        if read_state and self._final_state is None and not self.workers_closed:
             try:
                 self._final_state = self.map_fn("worker_state")
             except Exception as err:  # a dead worker: shut the others down all the same
@@ -226,17 +293,77 @@ class MultiProcessCollector(WorkerHooks, MultiSyncCollector):
     single-process layout, weights and plain policy attributes pushed before every batch, and
     the workers' task state, RNG states and metrics on request (:class:`WorkerHooks`).
 
-    Build it with :func:`make_multi_collector`.
+    A worker that dies raises :class:`CollectorWorkerDied` from the batch loop and every call
+    into the workers; ``fault_dir`` holds the workers' fault reports (:class:`WorkerEnv`) and is
+    removed at shutdown. Build it with :func:`make_multi_collector`.
     """
+
+    def __init__(self, *args: Any, fault_dir: Path, **kwargs: Any) -> None:
+        self._fault_dir = fault_dir
+        super().__init__(*args, **kwargs)
 
     @property
     def workers_closed(self) -> bool:
         return self.closed
 
-    def shutdown(self, *args: Any, **kwargs: Any) -> None:
-        super().shutdown(*args, **kwargs)
+    def dead_worker(self) -> CollectorWorkerDied | None:
+        """The first worker process that has ended, as the error to raise (None: all alive)."""
+        for index, proc in enumerate(getattr(self, "procs", ())):
+            try:
+                exitcode = proc.exitcode
+            except ValueError:  # closed by TorchRL after it found a dead worker
+                continue
+            if exitcode is not None:
+                report = self._fault_dir / f"worker_{index}.txt"
+                text = report.read_text() if report.is_file() else None
+                return CollectorWorkerDied(index, proc.pid, exitcode, text)
+        return None
+
+    @contextmanager
+    def _watching_workers(self) -> Iterator[None]:
+        """Raise :class:`CollectorWorkerDied` (from the original error) for an error of the
+        block that a dead worker caused."""
+        try:
+            yield
+        except Exception as err:
+            deadline = time.monotonic() + WORKER_DEATH_PATIENCE_S
+            while (died := self.dead_worker()) is None and time.monotonic() < deadline:
+                time.sleep(0.02)
+            if died is None:
+                raise
+            raise died from err
+
+    def iterator(self) -> Iterator[TensorDictBase]:
+        batches = super().iterator()
+        try:
+            while True:
+                with self._watching_workers():
+                    batch = next(batches, None)
+                if batch is None:
+                    return
+                yield batch
+        finally:
+            batches.close()
+
+    def map_fn(self, *args: Any, **kwargs: Any) -> list[Any]:
+        with self._watching_workers():
+            return super().map_fn(*args, **kwargs)
+
+    def update_policy_weights_(self, *args: Any, **kwargs: Any) -> None:
+        with self._watching_workers():
+            super().update_policy_weights_(*args, **kwargs)
+
+    def shutdown(self, *args: Any, read_state: bool = True, **kwargs: Any) -> None:
+        """Stop the workers (after a worker died: kill the others at once, read no state)."""
+        if not self.closed and self.dead_worker() is not None:
+            read_state = False
+            for proc in self.procs:
+                if not proc._closed and proc.is_alive():
+                    proc.kill()  # (they ignore SIGTERM, and their batch is of no use now)
+        super().shutdown(*args, read_state=read_state, **kwargs)
         for scheme in (self._weight_sync_schemes or {}).values():
             scheme.shutdown()  # (see make_multi_collector)
+        shutil.rmtree(self._fault_dir, ignore_errors=True)
 
 
 def split_envs(num_envs: int, workers: int, frames_per_batch: int, backend: str = "multi") -> int:
@@ -265,10 +392,12 @@ def worker_env_factories(
     workers: int,
     seed: int,
     frames_per_batch: int,
+    fault_dir: Path | None = None,
 ) -> list[WorkerEnv]:
     """One :class:`WorkerEnv` per worker of ``collector.backend=backend``: worker ``i`` steps
-    ``make_env(env.num_envs / workers, worker_seeds(seed, workers)[i])``; ``ValueError`` naming
-    the key when ``env`` (the main process's env of the full batch) cannot be split so."""
+    ``make_env(env.num_envs / workers, worker_seeds(seed, workers)[i])`` and reports a fault to
+    ``fault_dir/worker_<i>.txt`` (with a ``fault_dir``); ``ValueError`` naming the key when
+    ``env`` (the main process's env of the full batch) cannot be split so."""
     if make_env is None:
         raise ValueError(
             f"collector.backend={backend} needs a factory of worker envs "
@@ -280,7 +409,12 @@ def worker_env_factories(
             f"size {tuple(env.batch_size)}; use env.batching=native|serial|parallel"
         )
     per_worker = split_envs(env.batch_size[0], workers, frames_per_batch, backend)
-    return [WorkerEnv(make_env, per_worker, s) for s in worker_seeds(seed, workers)]
+    return [
+        WorkerEnv(
+            make_env, per_worker, s, None if fault_dir is None else fault_dir / f"worker_{i}.txt"
+        )
+        for i, s in enumerate(worker_seeds(seed, workers))
+    ]
 
 
 def make_multi_collector(
@@ -299,6 +433,7 @@ def make_multi_collector(
     (``env`` is the main process's env of the full batch, used for its shape only). Weights go
     to the workers before every batch, or, with ``overlap``, when the caller says so
     (:class:`optionrl.train.overlap.OverlappedBatches`)."""
+    fault_dir = Path(tempfile.mkdtemp(prefix="optionrl-workers-"))
     factories = worker_env_factories(
         env,
         make_env,
@@ -306,6 +441,7 @@ def make_multi_collector(
         workers=workers,
         seed=seed,
         frames_per_batch=frames_per_batch,
+        fault_dir=fault_dir,
     )
     scheme = SharedMemWeightSyncScheme(atomic=True)
     try:
@@ -325,9 +461,11 @@ def make_multi_collector(
                 num_threads=torch.get_num_threads(),  # keep torch_threads for the learner
                 num_sub_threads=1,
                 auto_register_policy_transforms=False,  # the apps add the option transforms
+                fault_dir=fault_dir,
             )
     except BaseException:
         # now, not in the scheme's __del__: at interpreter exit that starts a queue thread and
         # hangs (torchrl 0.15)
         scheme.shutdown()
+        shutil.rmtree(fault_dir, ignore_errors=True)
         raise

@@ -42,13 +42,15 @@ from optionrl.train.checkpoint import (
 from optionrl.train.collectors import (
     BACKENDS,
     WORKER_BACKENDS,
+    CollectorWorkerDied,
     WorkerHooks,
     make_multi_collector,
 )
 from optionrl.train.diagnostics import OptionHealth, episode_stats, option_stats
+from optionrl.train.env_checks import NonFiniteObservation
 from optionrl.train.loggers import log_scalars
 from optionrl.train.overlap import OverlappedBatches
-from optionrl.train.signals import GracefulStop
+from optionrl.train.signals import GracefulStop, StopNow
 from optionrl.train.task_hooks import (
     collect_task_state,
     restore_task_state,
@@ -70,6 +72,21 @@ OVERLAP_SECTION = "collector_overlap"
 CLOCK_METRICS = ("wall_time_min", "time/collect_s", "time/learn_s", "frames_per_s")
 #: What :meth:`Trainer.warm_start` reads of another run's checkpoint.
 WARM_START_SECTIONS = ("model", "compat", "algorithm", "env_task_state")
+
+
+class RunAborted(RuntimeError):
+    """The run ended before its end (a second stop signal, a non-finite observation, a dead
+    collector worker) without a checkpoint of its last progress. The message is one paragraph:
+    what happened, what is lost, where the last good checkpoint is and how to continue;
+    :attr:`exit_code` is the app's (``128 + signum`` after a signal, else 1)."""
+
+    def __init__(self, message: str, exit_code: int = 1) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+#: The faults that end a run with :class:`RunAborted` (their messages name the env or worker).
+RUN_FAULTS = (NonFiniteObservation, CollectorWorkerDied)
 
 
 @dataclass
@@ -271,6 +288,9 @@ class Trainer:
         self._in_flight: dict[str, Any] | None = None
         self._worker_state_before_flight: list[dict[str, Any]] | None = None
         self.option_health = OptionHealth()
+        #: This run's last good checkpoint and the frames it holds: the last one written, or the
+        #: one the run resumed from (None before either).
+        self.last_checkpoint: tuple[Path, int] | None = None
         self._apply_stage()
 
     # ------------------------------------------------------------------ the loop
@@ -279,8 +299,11 @@ class Trainer:
         minutes of wall clock, until the logged metric ``stop_when`` is >= 1 (e.g.
         ``task_passed_final``), or until a SIGTERM/SIGINT (:mod:`optionrl.train.signals`),
         whichever comes first; return the last metrics (with ``stopped_by_signal`` after a
-        signal). Evaluates every ``eval_every`` iterations and after the last one; always ends
-        with a checkpoint."""
+        signal). Evaluates every ``eval_every`` iterations and after the last one; ends with a
+        checkpoint, except when it raises :class:`RunAborted`: after a second stop signal
+        (:class:`~optionrl.train.signals.StopNow`; a checkpoint being written is completed
+        first) or a fault of :data:`RUN_FAULTS`, the last good checkpoint
+        (:attr:`last_checkpoint`) stays as it was."""
         if self.finished():
             log.warning(
                 "nothing to do: the run already ended at %d frames (%s); raise total_frames "
@@ -289,8 +312,50 @@ class Trainer:
                 self.stop_reason,
             )
             return self.last_metrics
-        with GracefulStop() as stop:
-            return self._train(stop)
+        with GracefulStop(lost=self._lost_by_stopping_now) as stop:
+            try:
+                return self._train(stop)
+            except StopNow as now:
+                name = signal.Signals(now.signum).name
+                raise RunAborted(
+                    self._aborted(f"Second {name}: the run stopped at once."),
+                    exit_code=128 + now.signum,
+                ) from None
+            except RUN_FAULTS as err:
+                raise RunAborted(self._aborted(str(err))) from err
+
+    def _lost_by_stopping_now(self) -> str:
+        """What ending the run now, without a checkpoint, loses (for the first signal's
+        warning)."""
+        if self.last_checkpoint is None:
+            return f"all of it: this run has no checkpoint yet ({self.frames} frames so far)"
+        path, frames = self.last_checkpoint
+        if frames == self.frames:
+            return f"the batch in progress only: checkpoint {path} holds all {frames} frames"
+        return (
+            f"the training since checkpoint {path} ({frames} frames; the run is at {self.frames})"
+        )
+
+    def _aborted(self, what: str) -> str:
+        """The message of a run that ended early by ``what``: what is lost, where the last good
+        checkpoint is and the command that continues from it."""
+        if self.last_checkpoint is None:
+            return (
+                f"{what} This run had no checkpoint yet, so its {self.frames} frames are lost; "
+                "run the same command again to start over."
+            )
+        path, frames = self.last_checkpoint
+        resume = f"`optionrl-train resume={path}` (or resume=auto with the same run_dir)"
+        if frames == self.frames:
+            return (
+                f"{what} Nothing trained is lost: the last good checkpoint {path} holds all "
+                f"{frames} frames; continue with {resume}."
+            )
+        return (
+            f"{what} The training since the last good checkpoint is lost (the run was at "
+            f"{self.frames} frames, checkpoint {path} holds {frames}); continue from it with "
+            f"{resume}."
+        )
 
     def finished(self) -> bool:
         """Whether the run reached its end under the current settings: ``total_frames``, or the
@@ -322,14 +387,14 @@ class Trainer:
         collector = self._make_collector()
         try:
             self._loop(collector, stop)
-        finally:
-            if self._overlap is not None:
-                self._overlap.close()  # (the batch in flight is discarded: see overlap.py)
-                self._overlap = None
-            collector.shutdown()  # (multi, ray: the workers' last state is kept for the checkpoint)
+        except BaseException:  # (no checkpoint follows: the workers' state is not read)
+            self._close_collector(collector, keep_worker_state=False)
+            raise
+        self._close_collector(collector)
         if stop.signal is not None:
             self.last_metrics["stopped_by_signal"] = float(stop.signal)
-        path = self.save()
+        with stop.deferred():
+            path = self.save()
         if stop.signal is not None:
             log.warning(
                 "stopped by %s at %d frames; checkpoint %s; continue with resume=%s (or "
@@ -387,11 +452,26 @@ class Trainer:
             bar.update(batch.numel())
             bar.set_postfix(progress_postfix(metrics, self.schedule.current.name, shown))
             if self.iteration % s.checkpoint_every == 0:
-                self.save()
+                with stop.deferred():
+                    self.save()
             if last:
                 break
             waiting_since = time.monotonic()
         bar.close()
+
+    def _close_collector(
+        self, collector: Collector | WorkerHooks, keep_worker_state: bool = True
+    ) -> None:
+        """Shut the collector down (the batch in flight, with overlap, is discarded: see
+        overlap.py); with ``keep_worker_state`` the workers' last state (multi, ray) is read
+        first, for the checkpoint that follows."""
+        if self._overlap is not None:
+            self._overlap.close()
+            self._overlap = None
+        if isinstance(collector, WorkerHooks):
+            collector.shutdown(read_state=keep_worker_state)
+        else:
+            collector.shutdown()
 
     def _collected(self, collector: Collector) -> Iterator[tuple[TensorDictBase, int]]:
         """Each batch with the index of the stage it was collected in. Without overlap that is
@@ -630,6 +710,7 @@ class Trainer:
         state = self.state_dict()
         directory = self.run_dir / "checkpoints"
         path = save_checkpoint(directory / "last.pt", state)
+        self.last_checkpoint = (path, self.frames)
         keep = self.settings.keep_every
         if keep and self.iteration % keep == 0:
             save_checkpoint(directory / f"iter_{self.iteration:06d}.pt", state)
@@ -729,5 +810,7 @@ class Trainer:
                 "workers (collector.backend=multi or ray), this run has collector.backend=single; "
                 "resume with the collector settings the run was started with"
             )
+        if source != "<state>":
+            self.last_checkpoint = (Path(source), self.frames)
         self._apply_stage()
         log.info("resumed %s at %d frames, stage %s", path, self.frames, self.schedule.current.name)
