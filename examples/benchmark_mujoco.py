@@ -80,6 +80,8 @@ from _runs import (
     study_parser,
 )
 
+from optionrl.train.diagnostics import COLLAPSED_SHARE, DITHERING_DURATION
+
 TASKS = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5")
 ALGOS = ("ppo", "ppoc", "dac", "moc")
 WITH_IOC = (*ALGOS, "ioc")
@@ -89,12 +91,32 @@ FRAMES = 1_000_000
 FINAL_FRACTION = 0.1  # the final return averages the last 10% of a seed's frames
 WINDOWS = 50  # frame windows of the learning curves
 BACKWARD = ("+env.factory.forward_reward_weight=-1.0",)  # v5 locomotion: reward -x velocity
+#: Per-batch health read off the logged rows with the library's thresholds (the same for runs
+#: recorded before optionrl logged them): exp of the usage entropy; 1 where one option took over
+#: COLLAPSED_SHARE of the steps; 1 where executions lasted under DITHERING_DURATION steps.
+DERIVED_HEALTH = ("effective_options", "collapsed", "dithering")
+
+
+def derived_health(options: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The :data:`DERIVED_HEALTH` rows ``[[frames, value], ...]`` of a run's option rows."""
+    out = {}
+    for name, source, value in (
+        ("effective_options", "usage_entropy", np.exp),
+        ("collapsed", "top_share", lambda v: (v > COLLAPSED_SHARE).astype(np.float64)),
+        ("dithering", "duration", lambda v: (v < DITHERING_DURATION).astype(np.float64)),
+    ):
+        if source in options and len(options[source]):
+            rows = options[source]
+            out[name] = np.column_stack([rows[:, 0], value(rows[:, 1])])
+    return out
+
+
 #: The option health of an option run, per batch (optionrl.train.diagnostics): the largest
 #: option's share of the steps, the mean option duration (steps per option execution) and run
 #: length (steps per stretch of one option, terminations that re-pick it included), the usage
-#: entropy in nats (ln 2 for two evenly used options) and whether the batch was flagged
-#: degenerate (one option above 95% of the steps or options lasting under 2 steps).
-OPTION_HEALTH = ("top_share", "duration", "run_length", "usage_entropy", "degenerate")
+#: entropy in nats (ln 2 for two evenly used options), and the :data:`DERIVED_HEALTH` read off
+#: them.
+OPTION_HEALTH = ("top_share", "duration", "run_length", "usage_entropy", *DERIVED_HEALTH)
 #: Statistics that are steps per event: over several batches they are pooled (all steps / all
 #: events), not averaged, since a batch with one long option would outweigh the rest.
 PER_EVENT = ("duration", "run_length")
@@ -172,11 +194,10 @@ class Run:
         frames (empty for a flat run; NaN for one the run did not log)."""
         if not self.options:
             return {}
+        rows = self.options | derived_health(self.options)
         empty = np.empty((0, 2))
         return {
-            name: (self.final_per_event if name in PER_EVENT else self.final)(
-                self.options.get(name, empty)
-            )
+            name: (self.final_per_event if name in PER_EVENT else self.final)(rows.get(name, empty))
             for name in OPTION_HEALTH
         }
 
@@ -229,7 +250,6 @@ def option_health_rows(run_dir: Path) -> dict[str, np.ndarray]:
         "duration": scalar_rows(run_dir, "option_duration"),
         "run_length": scalar_rows(run_dir, "option_run_length"),
         "usage_entropy": scalar_rows(run_dir, "option_usage_entropy"),
-        "degenerate": scalar_rows(run_dir, "option_degenerate"),
     }
 
 
@@ -401,9 +421,10 @@ def plot_curves(
 
 def options_cell(options: dict[str, list[float]] | None) -> str:
     """The table's option health: the means over the seeds of the largest option's share of
-    the steps, the mean option duration and run length (steps) and the share of degenerate
-    batches, over the last :data:`FINAL_FRACTION` of the frames ("-" for a flat algorithm or no
-    complete seed, and for a statistic no seed logged)."""
+    the steps, the effective number of options, the mean option duration and run length
+    (steps) and the shares of collapsed and dithering batches, over the last
+    :data:`FINAL_FRACTION` of the frames ("-" for a flat algorithm or no complete seed, and for
+    a statistic no seed logged)."""
     if not options:
         return "-"
 
@@ -412,18 +433,28 @@ def options_cell(options: dict[str, list[float]] | None) -> str:
         values = values[~np.isnan(values)]
         return float(values.mean()) if values.size else float("nan")
 
-    top, duration, run_length, degenerate = (
-        mean(n) for n in ("top_share", "duration", "run_length", "degenerate")
+    top, effective, duration, run_length, collapsed, dithering = (
+        mean(n)
+        for n in (
+            "top_share",
+            "effective_options",
+            "duration",
+            "run_length",
+            "collapsed",
+            "dithering",
+        )
     )
     runs = "-" if math.isnan(run_length) else f"{run_length:.1f}"
-    return f"{top:.2f} / {duration:.1f} / {runs} / {degenerate:.0%}"
+    return (
+        f"{top:.2f} / {effective:.2f} / {duration:.1f} / {runs} / {collapsed:.0%} / {dithering:.0%}"
+    )
 
 
 def table(metrics: dict[str, dict[str, dict[str, Any]]]) -> str:
     """``metrics`` as a markdown table, one row per (task, algo)."""
     lines = [
         "| task | algo | complete seeds | final return (95% CI) | wall min / seed | frames/s "
-        "| options: top share / duration / run length / degenerate "
+        "| options: top share / effective / duration / run length / collapsed / dithering "
         "| incomplete runs (seed: frames) |",
         "|---|---|---|---|---|---|---|---|",
     ]

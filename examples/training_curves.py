@@ -6,10 +6,12 @@ run side by side (e.g. PPOC next to the PPO ablation):
 (a) the curriculum level versus the number of goal-reaching tasks ("episodes" in the paper's
     sense: one goal each, see ``envs/tasks/snake_goal.py``), and
 (b) the average reward per control step of the episodes finished in each training batch,
-(c) for option runs, the health of the options: the entropy of the option usage per batch (nats;
-    log K when K options share the steps evenly, 0 when one takes them all) and the mean option
-    duration, with the batches flagged ``option_degenerate`` (one option above 95% of the steps
-    or options shorter than 2 steps) marked; batches of a fixed-option stage are left out,
+(c) for option runs, the health of the options (``optionrl.train.diagnostics``): the effective
+    number of options per batch (exp of the usage entropy: K when K options share the steps
+    evenly, 1 when one takes them all) and the mean option duration, with the batches flagged
+    ``option_collapsed`` (one option above 95% of the steps, crosses) and ``option_dithering``
+    (executions shorter than 3 steps, circles) marked; batches of a fixed-option stage are left
+    out,
 
 with the stage switch of a staged run (paper: K_f freed at ~3857 episodes) marked by a dashed
 line. ``metrics.json`` holds, per run, the final level, tasks and frames, the episode at which
@@ -58,16 +60,17 @@ def load_run(run_dir: Path) -> dict[str, np.ndarray]:
             "episode_return",
             "episode_length",
             "stage",
-            "option_usage_entropy",
+            "effective_options",
             "option_duration",
-            "option_degenerate",
+            "option_collapsed",
+            "option_dithering",
             "option_forced",
         )
     }
     # a batch collected with the option fixed by the stage says nothing about the options'
     # health: left out of panel (c) and the summary (logs from before the flag: none forced)
     forced = series.pop("option_forced") == 1.0
-    for name in ("option_usage_entropy", "option_duration", "option_degenerate"):
+    for name in ("effective_options", "option_duration", "option_collapsed", "option_dithering"):
         series[name] = np.where(forced, np.nan, series[name])
     series["options_forced_throughout"] = np.array(forced.all() and forced.size > 0)
     series["frames"] = frames
@@ -92,12 +95,12 @@ def stage_switches(tasks: np.ndarray, stage: np.ndarray) -> list[dict[str, float
 
 def has_options(s: dict[str, np.ndarray]) -> bool:
     """Whether the run has option health to show (batches whose option was not fixed)."""
-    return bool(np.isfinite(s["option_usage_entropy"]).any())
+    return bool(np.isfinite(s["effective_options"]).any())
 
 
 def plot_option_health(ax: plt.Axes, runs: dict[str, dict[str, np.ndarray]]) -> None:
-    """(c): usage entropy (solid) and mean option duration (dotted, right axis) per batch;
-    degenerate batches marked with crosses on the entropy curve."""
+    """(c): effective number of options (solid) and mean option duration (dotted, right axis)
+    per batch; collapsed batches crossed and dithering batches circled on the first curve."""
     ax_duration = ax.twinx()
     fixed = [label for label, s in runs.items() if bool(s["options_forced_throughout"])]
     if fixed:
@@ -113,14 +116,16 @@ def plot_option_health(ax: plt.Axes, runs: dict[str, dict[str, np.ndarray]]) -> 
         if not has_options(s):
             continue
         color, tasks = f"C{i}", s["task_count"]
-        ax.plot(tasks, s["option_usage_entropy"], color=color, label=f"{label} usage entropy")
+        effective = s["effective_options"]
+        ax.plot(tasks, effective, color=color, label=f"{label} effective options")
         ax_duration.plot(tasks, s["option_duration"], ":", color=color, label=f"{label} duration")
-        flagged = s["option_degenerate"] == 1.0
-        ax.plot(tasks[flagged], s["option_usage_entropy"][flagged], "x", color=color, ms=4)
-    ax.set_ylabel("option usage entropy (nats)")
+        for flag, marker in (("option_collapsed", "x"), ("option_dithering", "o")):
+            flagged = s[flag] == 1.0
+            ax.plot(tasks[flagged], effective[flagged], marker, color=color, ms=4, mfc="none")
+    ax.set_ylabel("effective number of options")
     ax_duration.set_ylabel("mean option duration (steps)")
     ax_duration.set_yscale("log")
-    ax.set_title("(c) option health (x: degenerate batch)")
+    ax.set_title("(c) option health (x: collapsed, o: dithering batch)")
     lines = ax.get_legend_handles_labels()
     more = ax_duration.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="best", fontsize=8)
@@ -181,13 +186,19 @@ def summary(s: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def option_health_summary(s: dict[str, np.ndarray]) -> dict[str, Any]:
-    """Final usage entropy and duration, and the fraction of batches flagged degenerate."""
-    entropy, duration = s["option_usage_entropy"], s["option_duration"]
-    flags = s["option_degenerate"][np.isfinite(s["option_degenerate"])]
+    """Final effective number of options and duration, and the fractions of batches flagged
+    collapsed and dithering."""
+    effective, duration = s["effective_options"], s["option_duration"]
+
+    def fraction(name: str) -> float | None:
+        flags = s[name][np.isfinite(s[name])]
+        return float(flags.mean()) if flags.size else None
+
     return {
-        "final_option_usage_entropy": float(entropy[np.isfinite(entropy)][-1]),
+        "final_effective_options": float(effective[np.isfinite(effective)][-1]),
         "final_option_duration": float(duration[np.isfinite(duration)][-1]),
-        "degenerate_batch_fraction": float(flags.mean()) if flags.size else None,
+        "collapsed_batch_fraction": fraction("option_collapsed"),
+        "dithering_batch_fraction": fraction("option_dithering"),
     }
 
 

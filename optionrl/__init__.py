@@ -56,6 +56,7 @@ from optionrl.objectives import (
     OptionGAE,
     PPOCLoss,
 )
+from optionrl.train.diagnostics import OptionHealth, option_stats
 from optionrl.transforms import make_option_transforms
 
 __all__ = [
@@ -77,6 +78,7 @@ __all__ = [
     "OptionExecutor",
     "OptionFeature",
     "OptionGAE",
+    "OptionHealth",
     "OptionPolicyPart",
     "OptionValueCritic",
     "PPOCLoss",
@@ -87,5 +89,6 @@ __all__ = [
     "freeze",
     "keys",
     "make_option_transforms",
+    "option_stats",
     "with_interest",
 ]

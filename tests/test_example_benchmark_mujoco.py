@@ -3,6 +3,7 @@ computed final returns, complete and incomplete runs kept apart) and the --quick
 
 import importlib.util
 import json
+import math
 import os
 import signal
 import subprocess
@@ -76,7 +77,6 @@ def test_report_on_synthetic_logs(tmp_path):
         "option_duration": (1.5, 3.0, 6.0),
         "option_run_length": (2.0, 6.0, 12.0),
         "option_usage_entropy": (0.69, 0.33, 0.1),
-        "option_degenerate": (1.0, 0.0, 1.0),
     }.items():
         write_scalar(ppoc, name, list(zip((500, 950, 1000), values, strict=True)))
     _write_run(root / "Walker2d-v5" / "ppo" / "seed=0", [(600, 1.0)], [(600, 1.0)])
@@ -137,7 +137,11 @@ def test_report_on_synthetic_logs(tmp_path):
         "duration": [4.0],
         "run_length": [8.0],
         "usage_entropy": [pytest.approx(0.215)],
-        "degenerate": [0.5],
+        # read off the rows: exp(entropy) averaged; top share 0.9, 0.98 against 0.95; duration
+        # 3.0, 6.0 against 3
+        "effective_options": [pytest.approx((math.exp(0.33) + math.exp(0.1)) / 2)],
+        "collapsed": [0.5],
+        "dithering": [0.0],
     }
     none = metrics["Walker2d-v5"]["ppo"]
     assert none["seeds"] == 0 and none["complete"] is False and none["per_seed"] == []
@@ -146,8 +150,8 @@ def test_report_on_synthetic_logs(tmp_path):
     table = (out / "table.md").read_text()
     assert "| Hopper-v5 | PPO | 2 | 40.0 [30.0, 50.0] | 1.5 | 12 | - | 2: 500 |" in table
     assert (
-        "| Hopper-v5 | PPOC | 1 | 12.0 [12.0, 12.0] | 4.0 | 4 | 0.94 / 4.0 / 8.0 / 50% | - |"
-        in table
+        "| Hopper-v5 | PPOC | 1 | 12.0 [12.0, 12.0] | 4.0 | 4 | 0.94 / 1.25 / 4.0 / 8.0 / 50% / 0% "
+        "| - |" in table
     )
     assert "| Walker2d-v5 | PPO | 0 | - | - | - | - | 0: 600 |" in table
     assert (out / "learning_curves.png").stat().st_size > 10_000
@@ -177,9 +181,15 @@ def test_report_on_synthetic_logs(tmp_path):
 def test_options_cell_shows_a_statistic_no_seed_logged_as_a_dash():
     # (records written before the run length was logged: null in metrics.json)
     cell = load_example().options_cell
-    options = {"top_share": [1.0, 0.9], "duration": [2.0, 4.0], "degenerate": [1.0, 0.5]}
-    assert cell(options | {"run_length": [None, None]}) == "0.95 / 3.0 / - / 75%"
-    assert cell(options | {"run_length": [None, 7.0]}) == "0.95 / 3.0 / 7.0 / 75%"
+    options = {
+        "top_share": [1.0, 0.9],
+        "effective_options": [1.0, 1.5],
+        "duration": [2.0, 4.0],
+        "collapsed": [1.0, 0.5],
+        "dithering": [1.0, 0.0],
+    }
+    assert cell(options | {"run_length": [None, None]}) == "0.95 / 1.25 / 3.0 / - / 75% / 50%"
+    assert cell(options | {"run_length": [None, 7.0]}) == "0.95 / 1.25 / 3.0 / 7.0 / 75% / 50%"
     assert cell(None) == "-"
 
 

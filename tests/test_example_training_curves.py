@@ -19,9 +19,10 @@ def test_training_curves_from_logs(tmp_path):
     # episodes finish only in some batches: reward per step is NaN where none ended
     write_scalar(run, "episode_return", [(2000, 50.0), (4000, 90.0)])
     write_scalar(run, "episode_length", [(2000, 100.0), (4000, 100.0)])
-    write_scalar(run, "option_usage_entropy", list(zip(frames, [1.1, 1.0, 0.1, 0.05], strict=True)))
-    write_scalar(run, "option_duration", list(zip(frames, [3.0, 5.0, 80.0, 90.0], strict=True)))
-    write_scalar(run, "option_degenerate", list(zip(frames, [0, 0, 0, 1], strict=True)))
+    write_scalar(run, "effective_options", list(zip(frames, [3.0, 2.7, 1.1, 1.05], strict=True)))
+    write_scalar(run, "option_duration", list(zip(frames, [2.0, 2.5, 80.0, 90.0], strict=True)))
+    write_scalar(run, "option_collapsed", list(zip(frames, [0, 0, 0, 1], strict=True)))
+    write_scalar(run, "option_dithering", list(zip(frames, [1, 1, 0, 0], strict=True)))
     # the first batch's option was fixed by the stage: it is left out of the option health
     write_scalar(run, "option_forced", list(zip(frames, [1, 0, 0, 0], strict=True)))
     flat = tmp_path / "flat"  # a flat PPO run: no option logs, no panel (c) entries
@@ -48,13 +49,14 @@ def test_training_curves_from_logs(tmp_path):
         capture_output=True,
     )
     both = json.loads((out / "metrics.json").read_text())
-    assert "final_option_usage_entropy" not in both["PPO"]
+    assert "final_effective_options" not in both["PPO"]
     metrics = both["PPOC"]
     assert metrics["first_episode_at_level"] == {"0": 10.0, "1": 25.0, "3": 60.0}
     assert metrics["stage_switches"] == [{"stage": 1.0, "episode": 40.0}]
     assert metrics["final_level"] == 3.0 and metrics["tasks"] == 60.0
     assert metrics["final_reward_per_step"] == 0.9
-    assert metrics["final_option_usage_entropy"] == 0.05
+    assert metrics["final_effective_options"] == 1.05
     assert metrics["final_option_duration"] == 90.0
-    assert metrics["degenerate_batch_fraction"] == 1 / 3  # 1 of the 3 batches not forced
+    # of the 3 batches not forced: 1 collapsed, 1 dithering
+    assert metrics["collapsed_batch_fraction"] == metrics["dithering_batch_fraction"] == 1 / 3
     assert (out / "training_curves.png").stat().st_size > 10_000

@@ -13,4 +13,4 @@ def test_readme_snippet_runs(capsys):
     assert code != blocks[0], "the snippet's frame budget changed; update this test"
     exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
     printed = capsys.readouterr().out
-    assert re.search(r"reward/step -?\d+\.\d+\s+option usage \[", printed)
+    assert re.search(r"reward/step -?\d+\.\d+\s+effective options \d\.\d\d\s+duration", printed)

@@ -26,7 +26,13 @@ from optionrl.train.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from optionrl.train.diagnostics import OptionHealth, episode_stats, option_stats
+from optionrl.train.diagnostics import (
+    COLLAPSED_SHARE,
+    DITHERING_DURATION,
+    OptionHealth,
+    episode_stats,
+    option_stats,
+)
 from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
 from optionrl.train.trainer import evaluate
 from optionrl_envs.four_rooms import FourRoomsEnv
@@ -144,27 +150,77 @@ def test_evaluate_rolls_out_under_the_exploration_type_it_is_given(exploration):
     assert not any(k.startswith("eval/option") for k in metrics)  # no n_options: a flat policy
 
 
-def test_option_health_warns_after_patience_degenerate_batches(caplog):
-    health = OptionHealth(max_usage=0.95, min_duration=2.0, patience=3)
-    collapsed = {"option_usage/0": 0.97, "option_usage/1": 0.03, "option_duration": 40.0}
-    flickering = {"option_usage/0": 0.5, "option_usage/1": 0.5, "option_duration": 1.5}
-    healthy = {"option_usage/0": 0.6, "option_usage/1": 0.4, "option_duration": 8.0}
+def _health(top: float, duration: float) -> dict[str, float]:
+    return {
+        "option_top_share": top,
+        "option_duration": duration,
+        "option_collapsed": float(top > COLLAPSED_SHARE),
+        "option_dithering": float(duration < DITHERING_DURATION),
+    }
+
+
+def test_option_health_warns_after_patience_unhealthy_batches_naming_the_state(caplog):
+    health = OptionHealth(patience=3)
+    collapsed, dithering, healthy = _health(0.97, 40.0), _health(0.5, 1.5), _health(0.6, 8.0)
     with caplog.at_level(logging.WARNING, logger="optionrl.train.diagnostics"):
-        flags = [health.update(collapsed)["option_degenerate"] for _ in range(2)]
-        assert flags == [1.0, 1.0] and not caplog.records  # not yet: 2 < patience
-        health.update(flickering)  # a third degenerate batch (another cause)
+        for _ in range(2):
+            health.update(collapsed)
+        assert not caplog.records  # not yet: 2 < patience
+        health.update(dithering)  # a third unhealthy batch (the other state)
         assert len(caplog.records) == 1
-        assert "options last 1.50 steps" in caplog.records[0].getMessage()
+        assert "dithering: option executions last 1.50 steps" in caplog.records[0].getMessage()
         health.update(collapsed)
         assert len(caplog.records) == 1  # warned once per streak
-        assert health.update(healthy)["option_degenerate"] == 0.0 and health.streak == 0
+        health.update(healthy)
+        assert health.streak == 0
         forced = health.update(collapsed, forced=True)  # a fixed-option stage: not judged
-        assert forced == {"option_degenerate": 0.0, "option_forced": 1.0}
+        assert forced == {"option_forced": 1.0} and health.streak == 0
         assert health.update(healthy)["option_forced"] == 0.0
         for _ in range(3):
             health.update(collapsed)
         assert len(caplog.records) == 2
-        assert "option 0 runs 97% of the steps" in caplog.records[1].getMessage()
+        assert "collapsed: one option runs 97% of the steps" in caplog.records[1].getMessage()
+
+
+def test_option_health_streak_survives_a_resume(caplog):
+    first = OptionHealth(patience=6)
+    for _ in range(3):
+        first.update(_health(0.99, 50.0))
+    resumed = OptionHealth(patience=6)
+    resumed.load_state_dict(first.state_dict())
+    with caplog.at_level(logging.WARNING, logger="optionrl.train.diagnostics"):
+        for _ in range(3):
+            resumed.update(_health(0.99, 50.0))
+    assert resumed.streak == 6 and len(caplog.records) == 1  # 3 + 3 batches: one warning
+
+
+def test_collapsed_and_dithering_are_separate_states_with_hand_computed_health():
+    # DAC-like: two options evenly used, a new execution every step
+    option = torch.tensor([[0, 1, 0, 1, 1, 0, 0, 1]])
+    batch = TensorDict(
+        {
+            "option": option,
+            "is_init": torch.tensor([[True] + [False] * 7]),
+            "termination": torch.tensor([[False] + [True] * 7]),
+        },
+        batch_size=[1, 8],
+    )
+    stats = option_stats(batch, 2)
+    assert stats["effective_options"] == pytest.approx(2.0)  # exp(log 2)
+    assert stats["option_duration"] == 1.0 and stats["option_dithering"] == 1.0
+    assert stats["option_top_share"] == 0.5 and stats["option_collapsed"] == 0.0
+    # one option on 7 of 8 steps (0.875 < 0.95: not collapsed); executions start at steps 0, 4
+    # (re-picking option 0) and 7: 8 / 3 steps each, under 3: dithering
+    batch["option"] = torch.tensor([[0, 0, 0, 0, 0, 0, 0, 1]])
+    batch["termination"] = torch.tensor([[False, False, False, False, True, False, False, True]])
+    stats = option_stats(batch, 2)
+    u = torch.tensor([0.875, 0.125])
+    assert stats["effective_options"] == pytest.approx(float(torch.exp(-(u * u.log()).sum())))
+    assert stats["option_duration"] == pytest.approx(8 / 3) and stats["option_dithering"] == 1.0
+    assert stats["option_collapsed"] == 0.0 and stats["option_run_length"] == 4.0
+    batch["option"] = torch.zeros(1, 8, dtype=torch.long)
+    stats = option_stats(batch, 2)
+    assert stats["effective_options"] == 1.0 and stats["option_collapsed"] == 1.0
 
 
 def test_episode_stats_reads_finished_episodes_only():
@@ -231,3 +287,24 @@ def test_task_metrics_from_hooks_and_batch_keys():
     batch = TensorDict({"next": {"task_level": torch.tensor([[1.0], [3.0]])}}, batch_size=[2])
     metrics = task_metrics(env, batch)
     assert metrics == {"task_goal": 62.0, "task_episodes": 0.0, "task_level": 2.0}
+
+
+def test_the_option_health_streak_is_part_of_the_checkpoint(tmp_path):
+    from optionrl.apps.experiment import build_experiment
+    from optionrl.apps.train import compose_config
+
+    experiment = build_experiment(compose_config(["experiment=tiny"]))
+    try:
+        trainer = experiment.trainer(tmp_path)
+        trainer.option_health.streak, trainer.option_health.warned = 4, True
+        state = trainer.state_dict()
+        assert state["option_health"] == {"streak": 4, "warned": True}
+        resumed = experiment.trainer(tmp_path / "other")
+        resumed.load_state_dict(state)
+        assert (resumed.option_health.streak, resumed.option_health.warned) == (4, True)
+        del state["option_health"]  # a checkpoint from before the streak was saved
+        fresh = experiment.trainer(tmp_path / "third")
+        fresh.load_state_dict(state)
+        assert fresh.option_health.streak == 0
+    finally:
+        experiment.close()

@@ -1,7 +1,15 @@
-"""Per-batch statistics logged by the trainer: episodes and option behaviour.
+"""Per-batch statistics logged by the trainer: episodes, and option health.
 
 All functions take a collected batch of shape [*B, T] (time last), as a TorchRL ``Collector``
 returns for a batched env.
+
+**Option health** is defined here once, for training batches and evaluation rollouts alike
+(:func:`option_stats`; docs/training.md, "Option health"): the usage u_k of each option, the
+effective number of options exp(H(u)), the mean duration of an option execution, the switch
+rate, and two named failure states: **collapsed**, one option on more than
+:data:`COLLAPSED_SHARE` of the steps (a flat policy with an option input), and **dithering**,
+option executions shorter than :data:`DITHERING_DURATION` steps on average (a new decision
+almost every step). Both can hold at once.
 """
 
 from __future__ import annotations
@@ -9,6 +17,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -16,6 +25,11 @@ from tensordict import TensorDictBase
 from optionrl import keys
 
 log = logging.getLogger(__name__)
+
+#: Collapsed: one option takes more than this share of the steps.
+COLLAPSED_SHARE = 0.95
+#: Dithering: option executions last fewer than this many steps on average.
+DITHERING_DURATION = 3.0
 
 
 def episode_stats(batch: TensorDictBase) -> dict[str, float]:
@@ -64,6 +78,30 @@ def option_stats(batch: TensorDictBase, n_options: int) -> dict[str, float]:
     termination function) and ``option_run_length`` how long the *same option* stays in force,
     whatever terminated meanwhile: an agent whose beta is near 1 but whose policy over options
     keeps choosing one option has a duration near 1 and a long run length.
+
+    The health summary of those numbers:
+
+    - ``effective_options`` = exp(option_usage_entropy), in [1, K]: K when the options share
+      the steps evenly, 1 when one option takes them all;
+    - ``option_top_share`` = max_k u_k;
+    - ``option_collapsed`` = 1 if max_k u_k > :data:`COLLAPSED_SHARE`, else 0;
+    - ``option_dithering`` = 1 if ``option_duration`` < :data:`DITHERING_DURATION`, else 0.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> batch = TensorDict(
+        ...     {
+        ...         "option": torch.tensor([[0, 0, 0, 1, 1, 1]]),
+        ...         "is_init": torch.tensor([[True, False, False, False, False, False]]),
+        ...         "termination": torch.tensor([[False, False, False, True, False, False]]),
+        ...     },
+        ...     batch_size=[1, 6],
+        ... )
+        >>> stats = option_stats(batch, n_options=2)
+        >>> round(stats["effective_options"], 6), stats["option_duration"]
+        (2.0, 3.0)
+        >>> stats["option_collapsed"], stats["option_dithering"]
+        (0.0, 0.0)
     """
     option = batch.get(keys.OPTION).reshape(batch.shape)
     is_init = batch.get(keys.IS_INIT).reshape(batch.shape)
@@ -84,49 +122,51 @@ def option_stats(batch: TensorDictBase, n_options: int) -> dict[str, float]:
         stats["option_switch_rate"] = switches[follows].float().mean().item()
     runs = is_init.sum() + switches.sum() + (~is_init[..., 0]).sum()
     stats["option_run_length"] = option.numel() / max(int(runs), 1)
+    stats["effective_options"] = math.exp(stats["option_usage_entropy"])
+    stats["option_top_share"] = usage.max().item()
+    stats["option_collapsed"] = float(stats["option_top_share"] > COLLAPSED_SHARE)
+    stats["option_dithering"] = float(stats["option_duration"] < DITHERING_DURATION)
     return stats
 
 
 class OptionHealth:
-    """Flags degenerate options: one option on more than ``max_usage`` of the steps, or a mean
-    option duration below ``min_duration`` steps (terminations that fire almost every step).
+    """Watches the health of successive training batches (:func:`option_stats`) and warns once
+    after ``patience`` batches in a row that are collapsed or dithering, naming the state.
 
-    :meth:`update` takes one batch's :func:`option_stats` and returns ``option_degenerate``
-    (1.0 or 0.0) and ``option_forced`` (1.0 when the stage fixed the option, so the batch
-    says nothing about the options' health) for that batch; after ``patience`` degenerate
-    batches in a row it logs one warning naming the cause (again only after a healthy batch).
-    Batches where the behaviour is forced (a stage with a fixed option) are not judged.
+    :meth:`update` returns ``option_forced`` (1.0 when the stage fixed the option: the batch
+    says nothing about the options' health, and it is not judged). The streak is part of the
+    run's state (:meth:`state_dict`), so a resumed run carries it on: six unhealthy batches
+    across two resumes warn like six in one invocation. After a healthy batch the next streak
+    warns again.
 
     Examples:
         >>> health = OptionHealth(patience=2)
-        >>> collapsed = {"option_usage/0": 0.99, "option_usage/1": 0.01, "option_duration": 50.0}
-        >>> [health.update(collapsed)["option_degenerate"] for _ in range(3)]
-        [1.0, 1.0, 1.0]
+        >>> collapsed = {"option_collapsed": 1.0, "option_dithering": 0.0, "option_top_share": 0.99}
+        >>> [health.update(collapsed)["option_forced"] for _ in range(3)]
+        [0.0, 0.0, 0.0]
         >>> health.warned
         True
     """
 
-    def __init__(self, max_usage: float = 0.95, min_duration: float = 2.0, patience: int = 5):
-        self.max_usage, self.min_duration, self.patience = max_usage, min_duration, patience
+    def __init__(self, patience: int = 5) -> None:
+        self.patience = patience
         self.streak = 0
         self.warned = False
 
-    def causes(self, stats: Mapping[str, float]) -> list[str]:
-        """Why the batch of ``stats`` is degenerate (empty if it is not)."""
-        usage = {k: v for k, v in stats.items() if k.startswith("option_usage/")}
+    @staticmethod
+    def causes(stats: Mapping[str, float]) -> list[str]:
+        """The named states the batch of ``stats`` is in (empty if healthy)."""
         found = []
-        if usage:
-            top, share = max(usage.items(), key=lambda item: item[1])
-            if share > self.max_usage:
-                found.append(
-                    f"option {top.split('/')[-1]} runs {share:.0%} of the steps (a flat policy "
-                    "with an option input; see option_usage_entropy)"
-                )
-        duration = stats.get("option_duration", math.inf)
-        if duration < self.min_duration:
+        if stats.get("option_collapsed"):
             found.append(
-                f"options last {duration:.2f} steps on average (terminations fire almost every "
-                "step; option_run_length says how long the same option stays in force)"
+                f"collapsed: one option runs {stats['option_top_share']:.0%} of the steps (a "
+                "flat policy with an option input; see effective_options)"
+            )
+        if stats.get("option_dithering"):
+            found.append(
+                f"dithering: option executions last {stats['option_duration']:.2f} steps on "
+                f"average, under {DITHERING_DURATION:g} (option_run_length says how long the "
+                "same option stays in force)"
             )
         return found
 
@@ -138,8 +178,14 @@ class OptionHealth:
         elif self.streak >= self.patience and not self.warned:
             self.warned = True
             log.warning(
-                "the options look degenerate for %d batches in a row: %s",
+                "the options have been unhealthy for %d batches in a row: %s",
                 self.streak,
                 "; ".join(causes),
             )
-        return {"option_degenerate": float(bool(causes)), "option_forced": float(forced)}
+        return {"option_forced": float(forced)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"streak": self.streak, "warned": self.warned}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.streak, self.warned = int(state["streak"]), bool(state["warned"])

@@ -680,6 +680,7 @@ class Trainer:
                 "wall_time": self.wall_time,
             },
             "rng": rng_state(),
+            "option_health": self.option_health.state_dict(),
             "env_task_state": self._env_task_state(workers),
             **extra,
             "logger": self.logger.state_dict() if hasattr(self.logger, "state_dict") else None,
@@ -790,6 +791,8 @@ class Trainer:
         self.stop_reason = state.get("stop_reason")
         self.last_metrics = dict(state.get("metrics") or {})
         self.wall_time = float(counters.get("wall_time", 0.0))
+        if "option_health" in state:  # (checkpoints from before the streak was saved: none)
+            self.option_health.load_state_dict(state["option_health"])
         self._pending = {"rng": state["rng"], "env_task_state": state["env_task_state"]}
         backend = self.settings.collector_backend
         if backend in WORKER_BACKENDS:
