@@ -48,6 +48,9 @@ from _common import (
     write_metrics,
 )
 from locomotion_map import spearman
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
+from matplotlib.lines import Line2D
 from steering import DUTY_FRACTION, LABELS, RUNS, in_duty_slot, tonic_inputs, turn_rate
 from tqdm import tqdm
 
@@ -324,9 +327,20 @@ def plot(path: Path, kfs, per_run, traces, period_1: float, caption: str) -> Non
     axes[0, 0].legend(fontsize=7.5, loc="best")
     axes[0, 2].set_ylim(bottom=0.0)
 
+    axes[0, 2].annotate(
+        "biased amplitude (paper, mirror)\nand reference",
+        (0.8, 0.058),
+        fontsize=8,
+        ha="right",
+    )
+    axes[0, 2].annotate("duty cycle (paper, mirror)", (0.6, 0.006), fontsize=8)
+
     ax = axes[1, 0]
-    for kind, pair in INPUTS.items():
-        for angle, marker in zip(ANGLES_DEG, ("o", "s"), strict=True):
+    offsets = {pair[0]: -0.006 for pair in INPUTS.values()} | {
+        pair[1]: 0.006 for pair in INPUTS.values()
+    }
+    for pair in INPUTS.values():
+        for angle in ANGLES_DEG:
             for run in pair:
                 color, ls, _ = STYLES[run]
                 mean = [r["time_to_turn_s"][str(angle)] for r in per_run[run]]
@@ -335,49 +349,67 @@ def plot(path: Path, kfs, per_run, traces, period_1: float, caption: str) -> Non
                 lo = np.array([np.nan if v is None else v[0] for v in ranges])
                 hi = np.array([np.nan if v is None else v[1] for v in ranges])
                 ax.errorbar(
-                    x,
+                    x + offsets[run],
                     y,
                     yerr=[y - lo, hi - y],
                     color=color,
                     ls=ls,
-                    marker=marker,
+                    marker="o",
                     ms=5,
-                    mfc="none" if angle == 45 else color,
+                    mfc="white" if angle == 45 else color,
                     capsize=2,
-                    label=f"{INPUT_TITLES[kind]}, {angle} deg"
-                    + (" (paper)" if run == pair[0] else " (mirror)"),
+                    lw=1.0 if angle == 45 else 1.6,
                 )
                 censored = np.isnan(y)
                 if censored.any():
                     ends = np.array([r["heading_window_s"] for r in per_run[run]])
                     ax.plot(x[censored], ends[censored], color=color, ls="none", marker="^", ms=9)
+    handles = [
+        Line2D([], [], color="k", ls="-", label="biased amplitude"),
+        Line2D([], [], color="k", ls="--", label="1/12 duty cycle"),
+        Line2D([], [], color="tab:red", marker="o", ls="none", label="paper input (clockwise)"),
+        Line2D([], [], color="tab:blue", marker="o", ls="none", label="mirror (counter-clockwise)"),
+        Line2D([], [], color="0.3", marker="o", ls="none", label="90 deg"),
+        Line2D([], [], color="0.3", marker="o", mfc="white", ls="none", label="45 deg"),
+    ]
+    ax.legend(handles=handles, fontsize=7.5, loc="upper right", ncol=2)
     ax.set_xlabel(r"frequency ratio $K_f$")
     ax.set_ylabel("time to turn the heading by 45 / 90 deg (s after the switch)")
-    ax.set_title("(d) time to turn (filled triangle: not reached in every phase)")
-    ax.set_ylim(bottom=0.0)
+    n_phases = len(per_run[RUNS[0]][0]["switch_times_s"])
+    ax.set_title(f"(d) time to turn (mean, range over {n_phases} switch phases)")
+    ax.set_ylim(0.0, 1.25 * max(ax.get_ylim()[1], 1.0))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=6.5, loc="upper left", ncol=2)
 
     cmap = plt.get_cmap("viridis")
+    norm = Normalize(min(kfs), max(kfs))
     for ax, (letter, kind) in zip(axes[1, 1:], zip("ef", INPUTS, strict=True), strict=True):
         name, mirror = INPUTS[kind]
         for i, kf in enumerate(kfs):
-            color = cmap(i / max(1, len(kfs) - 1))
             for run, ls in ((name, "-"), (mirror, "--")):
                 tr = traces[run][i]
-                label = rf"$K_f$ = {kf:g} ({1.0 / (kf * period_1):.2f} Hz)" if run == name else None
-                ax.plot(
-                    tr["time"], np.degrees(tr["delta"]), color=color, ls=ls, lw=1.1, label=label
-                )
+                ax.plot(tr["time"], np.degrees(tr["delta"]), color=cmap(norm(kf)), ls=ls, lw=1.1)
         for angle in ANGLES_DEG:
             for sign in (1, -1):
                 ax.axhline(sign * angle, color="0.5", lw=0.7, ls=":")
+        ax.text(
+            0.98,
+            0.5,
+            "solid: paper input\ndashed: mirror\ndotted: 45 / 90 deg",
+            transform=ax.transAxes,
+            fontsize=8,
+            ha="right",
+            va="center",
+            bbox={"fc": "white", "ec": "0.7", "alpha": 0.9},
+        )
         ax.set_xlabel("time after the switch to the steering input (s)")
         ax.set_ylabel(r"heading change $\theta(t) - \theta_0$ (deg, + = counter-clockwise)")
-        ax.set_title(f"({letter}) {INPUT_TITLES[kind]}: heading (solid paper input, dashed mirror)")
+        ax.set_title(f"({letter}) {INPUT_TITLES[kind]}: heading change, switch phase 0")
         ax.set_ylim(-200.0, 200.0)
+        ax.set_yticks(np.arange(-180, 181, 45))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="center left", ncol=1)
+        bar = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, pad=0.02)
+        bar.set_ticks(list(kfs))
+        bar.set_label(r"$K_f$")
 
     def to_hz(k):
         return 1.0 / (np.maximum(k, 1e-3) * period_1)
