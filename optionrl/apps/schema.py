@@ -89,6 +89,9 @@ class OptionAlgoConfig(AlgoConfig):
     option_policy: str = "softmax"
     epsilon: float = 0.05
     interest: bool = False  # interest-weighted policy over options (algo=ioc, ioc_oc)
+    # cost c charged at each termination inside the return (Harb et al. 2018); null: none
+    deliberation_cost: float | None = None
+    termination_lr: float | None = None  # the termination head's own learning rate; null: lr
 
 
 @dataclass
@@ -171,6 +174,8 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "algo.max_grad_norm": (_positive, "a finite number > 0 or null (no clipping)"),
     "algo.n_options": (_at_least(1), ">= 1"),
     "algo.epsilon": (_unit, "in [0, 1]"),
+    "algo.deliberation_cost": (_at_least(0.0), ">= 0 or null (no deliberation cost)"),
+    "algo.termination_lr": (_positive, "a finite number > 0 or null (= algo.lr)"),
 }
 
 

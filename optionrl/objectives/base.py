@@ -17,7 +17,7 @@ with ``default_value_hyperparams``). Q, beta and pi_Omega at explicit states com
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -79,9 +79,12 @@ class OptionLossBase(LossModule):
 
     default_keys = _AcceptedKeys
     default_value_estimator = "option_gae"
+    #: ``value_type`` names :meth:`make_value_estimator` accepts (TorchRL's convention).
+    SUPPORTED_VALUE_ESTIMATORS: ClassVar[tuple[str, ...]] = ("option_gae",)
+    #: What :meth:`make_value_estimator` builds.
+    value_estimator_class: ClassVar[type[OptionGAE]] = OptionGAE
     #: OptionGAE hyperparameters when ``make_value_estimator`` does not set them.
     default_value_hyperparams: ClassVar[dict[str, float]] = {"gamma": 0.99, "lmbda": 0.95}
-    _value_estimator_keys = tuple(OptionGAE._AcceptedKeys.__dataclass_fields__)
 
     def __init__(
         self,
@@ -136,17 +139,21 @@ class OptionLossBase(LossModule):
         self.state_value = state_value
 
     # -- value estimator -------------------------------------------------------------------
-    def make_value_estimator(self, value_type=None, **hyperparams) -> OptionLossBase:
-        """Build the :class:`OptionGAE` estimator used when the input has no advantage.
+    def make_value_estimator(
+        self, value_type: str | None = None, **hyperparams: Any
+    ) -> OptionLossBase:
+        """Build the value estimator used when the input has no advantage: the one dispatcher
+        of every option loss, building :attr:`value_estimator_class` (``OptionGAE``, or a
+        loss's subclass of it) over the loss's :class:`OptionValueTerms` and tensordict keys.
 
         Args:
-            value_type: ``None`` or ``"option_gae"`` (the only estimator of option losses).
+            value_type: ``None`` or one of :attr:`SUPPORTED_VALUE_ESTIMATORS`.
             gamma, lmbda: discount and GAE lambda (default ``default_value_hyperparams``).
             state_value: V(s) rule of the targets (default: the loss's ``state_value``).
             behaviour: the acting executor whose stage overrides the targets follow (default:
                 ``agent.executor`` when the loss was built from an agent).
-
-        The estimator shares the loss's :class:`OptionValueTerms` and tensordict keys.
+            deliberation_cost: c >= 0 charged at each termination inside the return (Harb et
+                al. 2018; default 0, none): :func:`~optionrl.objectives.value.continuation_value`.
 
         Examples:
             >>> from torchrl.data import Bounded
@@ -157,30 +164,45 @@ class OptionLossBase(LossModule):
             (0.9, 0.8)
             >>> loss.value_estimator.terms is loss.values
             True
+            >>> loss.make_value_estimator("td0")
+            Traceback (most recent call last):
+            ...
+            ValueError: value_type='td0' is not supported: PPOCLoss builds ('option_gae',)
         """
-        if value_type not in (None, self.default_value_estimator):
+        if value_type not in (None, *self.SUPPORTED_VALUE_ESTIMATORS):
             raise ValueError(
-                f"option losses use OptionGAE; value_type={value_type!r} is not supported"
+                f"value_type={value_type!r} is not supported: {type(self).__name__} builds "
+                f"{self.SUPPORTED_VALUE_ESTIMATORS}"
             )
         hyperparams.pop("device", None)
         defaults = self.default_value_hyperparams
-        self._value_estimator = OptionGAE(
-            gamma=hyperparams.pop("gamma", defaults["gamma"]),
-            lmbda=hyperparams.pop("lmbda", defaults["lmbda"]),
-            value_terms=self.values,
-            state_value=hyperparams.pop("state_value", self.state_value),
-            behaviour=hyperparams.pop("behaviour", self.behaviour),
-        )
+        kwargs = {
+            "gamma": hyperparams.pop("gamma", defaults["gamma"]),
+            "lmbda": hyperparams.pop("lmbda", defaults["lmbda"]),
+            "state_value": hyperparams.pop("state_value", self.state_value),
+            "behaviour": hyperparams.pop("behaviour", self.behaviour),
+            "deliberation_cost": hyperparams.pop("deliberation_cost", 0.0),
+        }
         if hyperparams:
-            raise ValueError(f"unknown OptionGAE hyperparameters: {sorted(hyperparams)}")
+            raise ValueError(
+                f"unknown {self.value_estimator_class.__name__} hyperparameters: "
+                f"{sorted(hyperparams)}"
+            )
+        self._value_estimator = self.value_estimator_class(
+            value_terms=self.values, **kwargs, **self._estimator_parts()
+        )
         self._forward_value_estimator_keys()
         return self
 
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
+    def _estimator_parts(self) -> dict[str, Any]:
+        """Modules besides the value terms that :attr:`value_estimator_class` needs."""
+        return {}
+
+    def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
+        """Forward the loss's keys that the estimator accepts to it."""
         if self._value_estimator is not None:
-            self._value_estimator.set_keys(
-                **{k: getattr(self.tensor_keys, k) for k in self._value_estimator_keys}
-            )
+            accepted = type(self._value_estimator)._AcceptedKeys.__dataclass_fields__
+            self._value_estimator.set_keys(**{k: getattr(self.tensor_keys, k) for k in accepted})
 
     # -- inputs ------------------------------------------------------------------------------
     def _per_step(self, tensordict: TensorDictBase, key: str) -> torch.Tensor:

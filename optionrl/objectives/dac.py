@@ -76,7 +76,7 @@ Options", NeurIPS 2019 (arXiv:1904.12691).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -90,7 +90,6 @@ from optionrl.modules.option_policy import PolicyOverOptions
 from optionrl.modules.protocols import (
     CriticPart,
     IntraOptionPart,
-    OptionPolicyPart,
     TerminationPart,
 )
 from optionrl.objectives import terms
@@ -206,43 +205,27 @@ class DACGAE(OptionGAE):
 
     default_keys = _AcceptedKeys
 
-    def __init__(
-        self,
-        *,
-        gamma: float,
-        lmbda: float,
-        critic: CriticPart | None = None,
-        termination: TerminationPart | None = None,
-        option_policy: OptionPolicyPart | None = None,
-        state_value: StateValueMode = "policy",
-        behaviour: OptionExecutor | None = None,
-        value_terms: OptionValueTerms | None = None,
-    ):
+    def __init__(self, *, state_value: StateValueMode = "policy", **kwargs: Any):
         if state_value != "policy":
             raise ValueError(
                 f"DACGAE needs state_value='policy' (V^H and U are expectations under the master "
                 f"policy), got {state_value!r}"
             )
-        super().__init__(
-            gamma=gamma,
-            lmbda=lmbda,
-            critic=critic,
-            termination=termination,
-            option_policy=option_policy,
-            state_value=state_value,
-            behaviour=behaviour,
-            value_terms=value_terms,
-        )
+        super().__init__(state_value=state_value, **kwargs)
 
     def master_value(
         self, tensordict: TensorDictBase, prev_option: torch.Tensor, is_init: torch.Tensor
     ) -> torch.Tensor:
-        """V^H(s, w_{t-1}) = sum_w pi^H(w | s, w_{t-1}) Q(s, w) of the acting policy, [*B]."""
+        """V^H(s, w_{t-1}) = sum_w pi^H(w | s, w_{t-1}) Q(s, w) - c beta(s, w_{t-1}) 1[not
+        is_init] of the acting policy, [*B]: the master policy's value, the deliberation cost c
+        paid where it terminates w_{t-1} (= U_c(s, w_{t-1}) of :func:`continuation_value`; an
+        episode's first choice is no switch)."""
         q = self.terms.q_values(tensordict)
         beta, probs = acting_option_choice(self.terms, tensordict, prev_option, self.behaviour, q)
         stay = one_hot(prev_option, probs.shape[-1]).to(probs.dtype)
         pi_high = master_policy(beta.unsqueeze(-1), stay, probs, is_init.unsqueeze(-1))
-        return (pi_high * q).sum(-1)
+        cost = self.deliberation_cost * beta * (~is_init).to(beta.dtype)
+        return (pi_high * q).sum(-1) - cost
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -329,7 +312,8 @@ class DACLoss(OptionLossBase):
 
     default_keys = _AcceptedKeys
     default_value_estimator = "dac_gae"
-    _value_estimator_keys = tuple(DACGAE._AcceptedKeys.__dataclass_fields__)
+    SUPPORTED_VALUE_ESTIMATORS: ClassVar[tuple[str, ...]] = ("dac_gae",)
+    value_estimator_class: ClassVar[type[OptionGAE]] = DACGAE
 
     def __init__(
         self,
@@ -376,41 +360,6 @@ class DACLoss(OptionLossBase):
         self.clip_epsilon = clip_epsilon
         self.master_entropy_coeff = master_entropy_coeff
         self.master_coeff = master_coeff
-
-    def make_value_estimator(self, value_type: str | None = None, **hyperparams: Any) -> DACLoss:
-        """Build the :class:`DACGAE` estimator used when the input has no advantage.
-
-        Args:
-            value_type: ``None`` or ``"dac_gae"``.
-            gamma, lmbda: discount and GAE lambda (default ``default_value_hyperparams``).
-            behaviour: the acting executor whose stage overrides the targets follow (default:
-                ``agent.executor`` when the loss was built from an agent).
-
-        Examples:
-            >>> from torchrl.data import Bounded
-            >>> from optionrl import build_option_agent
-            >>> from optionrl.objectives.dac import DACLoss
-            >>> agent = build_option_agent(3, Bounded(-1.0, 1.0, shape=(1,)), 2, hidden=(8,))
-            >>> loss = DACLoss(agent).make_value_estimator(gamma=0.9, lmbda=0.8)
-            >>> type(loss.value_estimator).__name__, loss.value_estimator.lmbda
-            ('DACGAE', 0.8)
-            >>> loss.value_estimator.terms is loss.values
-            True
-        """
-        if value_type not in (None, self.default_value_estimator):
-            raise ValueError(f"DACLoss uses DACGAE; value_type={value_type!r} is not supported")
-        hyperparams.pop("device", None)
-        defaults = self.default_value_hyperparams
-        self._value_estimator = DACGAE(
-            gamma=hyperparams.pop("gamma", defaults["gamma"]),
-            lmbda=hyperparams.pop("lmbda", defaults["lmbda"]),
-            behaviour=hyperparams.pop("behaviour", self.behaviour),
-            value_terms=self.values,
-        )
-        if hyperparams:
-            raise ValueError(f"unknown DACGAE hyperparameters: {sorted(hyperparams)}")
-        self._forward_value_estimator_keys()
-        return self
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         tensordict = tensordict.clone(False)

@@ -88,6 +88,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -101,7 +102,6 @@ from optionrl.modules.option_policy import PolicyOverOptions
 from optionrl.modules.protocols import (
     CriticPart,
     IntraOptionPart,
-    OptionPolicyPart,
     TerminationPart,
     check_part,
 )
@@ -110,8 +110,8 @@ from optionrl.objectives.base import OptionLossBase
 from optionrl.objectives.ppoc import OptionPolicySteps, PPOCLoss
 from optionrl.objectives.value import (
     OptionGAE,
-    OptionValueTerms,
     StateValueMode,
+    continuation_value,
     gather_option,
     state_value,
 )
@@ -227,29 +227,8 @@ class MOCEstimator(OptionGAE):
 
     default_keys = _AcceptedKeys
 
-    def __init__(
-        self,
-        *,
-        gamma: float,
-        lmbda: float,
-        policy: IntraOptionPart,
-        critic: CriticPart | None = None,
-        termination: TerminationPart | None = None,
-        option_policy: OptionPolicyPart | None = None,
-        state_value: StateValueMode = "policy",
-        behaviour: OptionExecutor | None = None,
-        value_terms: OptionValueTerms | None = None,
-    ):
-        super().__init__(
-            gamma=gamma,
-            lmbda=lmbda,
-            critic=critic,
-            termination=termination,
-            option_policy=option_policy,
-            state_value=state_value,
-            behaviour=behaviour,
-            value_terms=value_terms,
-        )
+    def __init__(self, *, policy: IntraOptionPart, **kwargs: Any):
+        super().__init__(**kwargs)
         check_part(policy, IntraOptionPart, "policy")
         if policy.n_options != self.terms.critic.n_options:
             raise ValueError(
@@ -324,7 +303,7 @@ class MOCEstimator(OptionGAE):
         obs_keys = list(self.terms.termination.observation_keys)
         beta_next = self._behaviour_beta(expand_options(next_td, obs_keys, n_options), every)
         v_next = self._behaviour_state_value(next_td, q_next).unsqueeze(-1)
-        u_next = (1.0 - beta_next) * q_next + beta_next * v_next
+        u_next = continuation_value(q_next, v_next, beta_next, self.deliberation_cost)
         reward = next_td.get(tk.reward).reshape(batch_size).unsqueeze(-1)
         bootstrap = (~next_td.get(tk.terminated).reshape(batch_size)).unsqueeze(-1).to(q.dtype)
         target = reward + self.gamma * bootstrap * u_next
@@ -423,6 +402,7 @@ class MOCLoss(PPOCLoss):
         multi_value_target: str = MULTI_VALUE_TARGET
 
     default_keys = _AcceptedKeys
+    value_estimator_class: ClassVar[type[OptionGAE]] = MOCEstimator
 
     def __init__(
         self,
@@ -481,40 +461,9 @@ class MOCLoss(PPOCLoss):
         ``collector.overlap=true``, one update behind). eta = 0 reads stored probabilities only."""
         return self.eta > 0
 
-    def make_value_estimator(self, value_type: str | None = None, **hyperparams: object) -> MOCLoss:
-        """Build the :class:`MOCEstimator`; arguments as
-        :meth:`OptionLossBase.make_value_estimator`, which validates them.
-
-        Examples:
-            >>> from torchrl.data import Bounded
-            >>> from optionrl import build_option_agent
-            >>> from optionrl.objectives.moc import MOCLoss
-            >>> agent = build_option_agent(3, Bounded(-1.0, 1.0, shape=(1,)), 2, hidden=(8,))
-            >>> loss = MOCLoss(agent).make_value_estimator(gamma=0.9, lmbda=0.8)
-            >>> type(loss.value_estimator).__name__, loss.value_estimator.gamma
-            ('MOCEstimator', 0.9)
-            >>> estimator = loss.value_estimator
-            >>> estimator.policy is loss.policy, estimator.terms is loss.values
-            (True, True)
-        """
-        super().make_value_estimator(value_type, **hyperparams)
-        gae = self._value_estimator
-        self._value_estimator = MOCEstimator(
-            gamma=gae.gamma,
-            lmbda=gae.lmbda,
-            policy=self.policy,
-            value_terms=self.values,
-            state_value=gae.state_value,
-            behaviour=gae.behaviour,
-        )
-        self._forward_value_estimator_keys()
-        return self
-
-    def _forward_value_estimator_keys(self, **kwargs: object) -> None:
-        """Forward the loss's keys that the current estimator accepts (all, for MOCEstimator)."""
-        if self._value_estimator is not None:
-            accepted = type(self._value_estimator)._AcceptedKeys.__dataclass_fields__
-            self._value_estimator.set_keys(**{k: getattr(self.tensor_keys, k) for k in accepted})
+    def _estimator_parts(self) -> dict[str, Any]:
+        """MOCEstimator evaluates the old log-probabilities of a_t under every option."""
+        return {"policy": self.policy}
 
     def _per_option(self, tensordict: TensorDictBase, key: str) -> torch.Tensor:
         """Entry ``key`` of shape [*B, K] (written by :class:`MOCEstimator`)."""

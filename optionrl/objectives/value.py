@@ -4,11 +4,17 @@ With Q = Q_Omega, beta, pi_Omega evaluated with the current networks (no gradien
 
     V(s)       = sum_w pi_Omega(w | s) Q(s, w)              (``state_value="policy"``)
                = max_w Q(s, w)                              (``state_value="max"``)
-    U(s', w)   = (1 - beta(s', w)) Q(s', w) + beta(s', w) V(s')   (Bacon et al. 2017, eq. 3)
+    U(s', w)   = (1 - beta(s', w)) Q(s', w) + beta(s', w) (V(s') - c)   (:func:`continuation_value`)
     delta_t    = r_t + gamma (1 - terminated_{t+1}) U(s_{t+1}, w_t) - Q(s_t, w_t)
     A_t        = delta_t + gamma lambda (1 - done_{t+1}) A_{t+1}   (GAE, cut at episode ends)
     value_target_t     = A_t + Q(s_t, w_t)
     option_advantage_t = Q(s_t, w_t) - V(s_t)
+
+With the deliberation cost c = 0 (the default) U is Bacon et al. 2017's eq. 3; c > 0 charges c
+at each termination inside the return, Harb et al. 2018's deliberation cost in its reward form
+(their Q_U: the value of a switch is V(s') - c), so Q, the targets and every advantage price
+the switches in; the margin xi of the termination loss is its counterpart in the termination
+gradient.
 
 Stage overrides of the behaviour (``behaviour`` = the acting :class:`OptionExecutor`): with
 ``termination_enabled=False`` the behaviour never terminates, so beta(s', w) = 0 and U = Q; with
@@ -53,6 +59,21 @@ STATE_VALUE_MODES: tuple[str, ...] = ("policy", "max")
 def gather_option(values: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
     """values[..., w] for values [*B, K] and option [*B] -> [*B]."""
     return values.gather(-1, option.unsqueeze(-1)).squeeze(-1)
+
+
+def continuation_value(
+    q: torch.Tensor, v: torch.Tensor, beta: torch.Tensor, deliberation_cost: float = 0.0
+) -> torch.Tensor:
+    """U_c(s', w) = (1 - beta(s', w)) Q(s', w) + beta(s', w) (V(s') - c): the value of arriving
+    in s' under option w, which continues with probability 1 - beta and otherwise pays the
+    deliberation cost c and re-chooses (Bacon et al. 2017 eq. 3 at c = 0, bit for bit;
+    Harb et al. 2018 for c > 0). Every estimator forms U here.
+
+    Examples:
+        >>> continuation_value(torch.tensor(2.0), torch.tensor(1.0), torch.tensor(0.25), 0.5)
+        tensor(1.6250)
+    """
+    return (1.0 - beta) * q + beta * (v - deliberation_cost)
 
 
 def gae_scan(
@@ -248,6 +269,8 @@ class OptionGAE(nn.Module):
             overrides are honoured in U(s', w) (see the module docstring).
         value_terms: an :class:`OptionValueTerms` to share (a loss passes its own) instead of
             ``critic``, ``termination`` and ``option_policy``.
+        deliberation_cost: c >= 0 charged at each termination inside the return (default 0:
+            none; see the module docstring).
 
     Examples:
         >>> import torch
@@ -290,12 +313,15 @@ class OptionGAE(nn.Module):
         state_value: StateValueMode = "policy",
         behaviour: OptionExecutor | None = None,
         value_terms: OptionValueTerms | None = None,
+        deliberation_cost: float = 0.0,
     ):
         super().__init__()
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")
         if not 0.0 <= lmbda <= 1.0:
             raise ValueError(f"lmbda must be in [0, 1], got {lmbda}")
+        if not deliberation_cost >= 0.0:
+            raise ValueError(f"deliberation_cost must be >= 0, got {deliberation_cost}")
         check_state_value_mode(state_value)
         parts = {"critic": critic, "termination": termination, "option_policy": option_policy}
         if value_terms is None:
@@ -313,6 +339,7 @@ class OptionGAE(nn.Module):
                 raise ValueError(f"{other} differ from the modules of the given value_terms")
         self.gamma = gamma
         self.lmbda = lmbda
+        self.deliberation_cost = float(deliberation_cost)
         self.state_value = state_value
         self.terms = value_terms
         self.behaviour = behaviour
@@ -401,7 +428,9 @@ class OptionGAE(nn.Module):
         option = tensordict.get(tk.option)
         q, q_next, v, v_next = self._values(tensordict)
         beta_next = self._behaviour_beta(next_td, option)
-        u_next = (1.0 - beta_next) * gather_option(q_next, option) + beta_next * v_next
+        u_next = continuation_value(
+            gather_option(q_next, option), v_next, beta_next, self.deliberation_cost
+        )
         q_taken = gather_option(q, option)
 
         reward = next_td.get(tk.reward)

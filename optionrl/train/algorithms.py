@@ -147,23 +147,39 @@ def build_option_algorithm(
             agent.executor, OptionFeature(option_features, out_key=option_feature_key)
         )
     loss = loss_factory(agent)
-    loss.make_value_estimator(gamma=float(cfg["gamma"]), lmbda=float(cfg["lmbda"]))
-    critic_params = list(agent.parameters_of("critic"))
-    critic_ids = {id(p) for p in critic_params}
-    others = [p for p in agent.parameters() if id(p) not in critic_ids]
+    loss.make_value_estimator(
+        gamma=float(cfg["gamma"]),
+        lmbda=float(cfg["lmbda"]),
+        deliberation_cost=float(cfg.get("deliberation_cost") or 0.0),  # null: none
+    )
     return Algorithm(
         name=cfg["name"],
         policy=policy,
         model=nn.ModuleDict({"agent": agent}),
         loss=loss,
         advantage=loss.value_estimator,
-        param_groups=[
-            {"params": others, "lr": float(cfg["lr"])},
-            {"params": critic_params, "lr": float(cfg.get("critic_lr") or cfg["lr"])},
-        ],
+        param_groups=option_param_groups(agent, cfg),
         agent=agent,
         n_options=n_options,
     )
+
+
+def option_param_groups(agent: OptionAgent, cfg: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The optimiser's groups: the critic at ``critic_lr``, the termination head at
+    ``termination_lr`` (PPOC's original code trains it far slower than the rest), everything
+    else at ``lr``; a null rate is ``lr``, and without ``termination_lr`` the termination head
+    stays in the first group (the groups of runs saved before the key existed)."""
+    lr = float(cfg["lr"])
+    own = {"critic": cfg.get("critic_lr")}
+    if cfg.get("termination_lr") is not None:
+        own["termination"] = cfg["termination_lr"]
+    parts = {name: list(agent.parameters_of(name)) for name in own}
+    taken = {id(p) for params in parts.values() for p in params}
+    others = [p for p in agent.parameters() if id(p) not in taken]
+    groups = [{"params": others, "lr": lr}]
+    if "termination" in parts:
+        groups.append({"params": parts["termination"], "lr": float(own["termination"])})
+    return [*groups, {"params": parts["critic"], "lr": float(own["critic"] or lr)}]
 
 
 def build_ppo_algorithm(
