@@ -38,11 +38,14 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase, Transform, TransformedEnv
+
 REPO = Path(__file__).resolve().parents[1]
 TINY = ["experiment=tiny", "eval.every=0"]
 #: a long tiny run, for faults that strike a run in progress
 LONG = [*TINY, "total_frames=64000"]
-BATCH = 64
+BATCH = 64  # the tiny experiment's collector.frames_per_batch
 TIMEOUT_S = 180
 
 
@@ -106,7 +109,8 @@ def _csv_health(run_dir: Path) -> tuple[int, int]:
         return 0, 0
     steps = [int(float(line.split(",")[0])) for line in path.read_text().splitlines() if line]
     duplicated = len(steps) - len(set(steps))
-    expected = set(range(BATCH, max(steps, default=0) + 1, BATCH))
+    batch = min(steps, default=BATCH)  # the first batch's frames: one batch
+    expected = set(range(batch, max(steps, default=0) + 1, batch))
     return duplicated, len(expected - set(steps))
 
 
@@ -156,7 +160,142 @@ def _row(
     )
 
 
+# ---------------------------------------------------------------------------- fixtures
+class NaNAt(Transform):
+    """Sets the last env's ``observation`` to NaN from batched step ``at`` (counting from 1)."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__()
+        self.at, self.steps = at, 0
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        self.steps += 1
+        if self.steps >= self.at:
+            next_tensordict.get("observation")[-1, 3] = float("nan")
+        return next_tensordict
+
+
+class NaNFromStep(TransformedEnv):
+    """Four Rooms with :class:`NaNAt` (its class names the env in the message)."""
+
+
+def make_nan_four_rooms(nan_at_step: int, batch_size: int, **kwargs) -> EnvBase:
+    """Four Rooms (``env.factory``) whose last env returns a NaN observation from batched step
+    ``nan_at_step`` on: ``env.factory._target_=benchmarks.faults.make_nan_four_rooms``."""
+    from optionrl_envs.four_rooms import FourRoomsEnv
+
+    return NaNFromStep(FourRoomsEnv(batch_size=batch_size, **kwargs), NaNAt(nan_at_step))
+
+
+def worker_pids(pid: int) -> list[int]:
+    """The collector workers among ``pid``'s children (multiprocessing's spawned processes, not
+    its resource tracker), oldest first."""
+    workers = []
+    for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split():
+        cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
+        if b"spawn_main" in cmdline:
+            workers.append(int(child))
+    return sorted(workers)
+
+
 # ---------------------------------------------------------------------------- the faults
+def second_signal(work: Path, extra: list[str]) -> Row:
+    """SIGINT, then a second SIGINT 1 s later (past the repeat grace), in the middle of an
+    iteration of several seconds (4096-frame batches), with checkpoints every 3 iterations."""
+    run_dir = work / "run"
+    slow = ["collector.frames_per_batch=4096", "checkpoint.every=3", "total_frames=4096000"]
+    cmd = [*_app("train"), *LONG, *extra, *slow, f"run_dir={run_dir}"]
+    child = _start(cmd, work)
+    try:
+        _wait_for(lambda: _iterations_logged(run_dir) >= 4, timeout=TIMEOUT_S)
+        os.killpg(child.pid, signal.SIGINT)
+        time.sleep(1.0)
+        os.killpg(child.pid, signal.SIGINT)
+        output = child.communicate(timeout=TIMEOUT_S)[0]
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
+    return _row(
+        "a second SIGINT 1 s after the first",
+        output,
+        child.returncode,
+        128 + signal.SIGINT,
+        "the run stopped at once",
+        run_dir,
+    )
+
+
+def double_sigint(work: Path, extra: list[str]) -> Row:
+    """Two SIGINTs 50 ms apart (a key bounce, a signal delivered twice): one graceful stop."""
+    run_dir = work / "run"
+    child = _start([*_app("train"), *LONG, *extra, f"run_dir={run_dir}"], work)
+    try:
+        _wait_for(lambda: _iterations_logged(run_dir) >= 2)
+        os.killpg(child.pid, signal.SIGINT)
+        time.sleep(0.05)
+        os.killpg(child.pid, signal.SIGINT)
+        output = child.communicate(timeout=TIMEOUT_S)[0]
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
+    return _row(
+        "two SIGINTs 50 ms apart",
+        output,
+        child.returncode,
+        128 + signal.SIGINT,
+        "taken as the same stop",
+        run_dir,
+    )
+
+
+def nan_observation(work: Path, extra: list[str]) -> Row:
+    run_dir = work / "run"
+    nan_env = [
+        "env.factory._target_=benchmarks.faults.make_nan_four_rooms",
+        "+env.factory.nan_at_step=40",
+        "env.factory.max_steps=1000",
+    ]
+    result = _run([*_app("train"), *LONG, *extra, *nan_env, f"run_dir={run_dir}"], work)
+    return _row(
+        "an env returns a NaN observation",
+        result.stdout + result.stderr,
+        result.returncode,
+        1,
+        "returned a non-finite observation",
+        run_dir,
+    )
+
+
+def worker_killed(work: Path, extra: list[str]) -> Row:
+    """SIGKILL of one collector worker of ``collector.backend=multi`` (whatever ``extra``)."""
+    run_dir = work / "run"
+    multi = ["collector.backend=multi", "collector.workers=2"]
+    child = _start([*_app("train"), *LONG, *multi, f"run_dir={run_dir}"], work)
+    try:
+        _wait_for(lambda: (run_dir / "checkpoints" / "last.pt").is_file())
+        workers = worker_pids(child.pid)
+        os.kill(workers[-1], signal.SIGKILL)
+        killed = time.monotonic()
+        output = child.communicate(timeout=TIMEOUT_S)[0]
+        took = time.monotonic() - killed
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
+    row = _row(
+        "a collector worker killed (SIGKILL)",
+        output,
+        child.returncode,
+        1,
+        "was killed by SIGKILL",
+        run_dir,
+    )
+    row.message += f" (ended {took:.1f} s after the kill)"
+    return row
+
+
 def second_run_on_a_live_run_dir(work: Path, extra: list[str]) -> Row:
     """A second ``optionrl-train`` on the run_dir of a live one; then the live one is stopped
     (SIGTERM) and its checkpoint and log are checked."""
@@ -364,9 +503,19 @@ FAULTS: dict[str, Callable[[Path, list[str]], Row]] = {
     "eval_output_read_only": eval_output_read_only,
     "disk_full": disk_full_at_a_checkpoint,
     "sigkill_in_checkpoint": sigkill_during_a_checkpoint_write,
+    "second_signal": second_signal,
+    "double_sigint": double_sigint,
+    "nan_observation": nan_observation,
+    "worker_killed": worker_killed,
 }
 #: the faults that strike a run in progress (those worth repeating under another backend)
-RUN_FAULTS = ["second_run", "disk_full", "sigkill_in_checkpoint"]
+RUN_FAULTS = [
+    "second_run",
+    "disk_full",
+    "sigkill_in_checkpoint",
+    "second_signal",
+    "nan_observation",
+]
 BACKEND_ARGS = {
     "single": [],
     "multi": ["collector.backend=multi", "collector.workers=2"],

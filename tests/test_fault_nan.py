@@ -8,49 +8,27 @@ import sys
 from pathlib import Path
 
 import pytest
-from tensordict import TensorDictBase
-from torchrl.envs import EnvBase, Transform, TransformedEnv
+from torchrl.envs import TransformedEnv
 
+from benchmarks.faults import make_nan_four_rooms
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import load_checkpoint
 from optionrl.train.env_checks import FiniteObservations, NonFiniteObservation
 from optionrl.train.trainer import RunAborted
 from optionrl_envs.four_rooms import FourRoomsEnv
 
-TESTS = Path(__file__).resolve().parent
+REPO = Path(__file__).resolve().parents[1]
 #: Four Rooms whose last env of the batch returns a NaN observation at its 40th batched step
 #: (the 8th step of the second 64-frame batch of 2 envs; the first batch is checkpointed).
 NAN_ENV = [
     "experiment=tiny",
     "eval.every=0",
     "total_frames=1024",
-    "env.factory._target_=test_fault_nan.make_nan_four_rooms",
+    "env.factory._target_=benchmarks.faults.make_nan_four_rooms",
     "+env.factory.nan_at_step=40",
     "env.factory.max_steps=1000",  # (no truncation before the NaN: its episode step is known)
 ]
-ENV_NAME = "test_fault_nan.make_nan_four_rooms (NaNFromStep)"
-
-
-class NaNAt(Transform):
-    """Sets the last env's ``observation`` to NaN from batched step ``at`` (counting from 1)."""
-
-    def __init__(self, at: int) -> None:
-        super().__init__()
-        self.at, self.steps = at, 0
-
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        self.steps += 1
-        if self.steps >= self.at:
-            next_tensordict.get("observation")[-1, 3] = float("nan")
-        return next_tensordict
-
-
-class NaNFromStep(TransformedEnv):
-    """Four Rooms with :class:`NaNAt` (its class names the env in the message)."""
-
-
-def make_nan_four_rooms(nan_at_step: int, batch_size: int, **kwargs) -> EnvBase:
-    return NaNFromStep(FourRoomsEnv(batch_size=batch_size, **kwargs), NaNAt(nan_at_step))
+ENV_NAME = "benchmarks.faults.make_nan_four_rooms (NaNFromStep)"
 
 
 def test_the_check_names_key_step_and_env_on_step_and_reset():
@@ -93,7 +71,7 @@ def test_a_nan_observation_ends_the_run_naming_it_and_keeps_last_pt(tmp_path):
 
 
 def app(*overrides: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), *sys.path])}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), *sys.path])}
     cmd = [sys.executable, "-m", "optionrl.apps.train", *overrides]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
 

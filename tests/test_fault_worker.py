@@ -8,8 +8,8 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
+from benchmarks.faults import worker_pids
 from optionrl.train.checkpoint import load_checkpoint
 
 RUN = [
@@ -20,17 +20,6 @@ RUN = [
     "total_frames=1_000_000",
     "checkpoint.every=1",
 ]
-
-
-def worker_pids(pid: int) -> list[int]:
-    """The collector workers among ``pid``'s children (multiprocessing's spawned processes, not
-    its resource tracker), oldest first."""
-    workers = []
-    for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split():
-        cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
-        if b"spawn_main" in cmdline:
-            workers.append(int(child))
-    return sorted(workers)
 
 
 def group_alive(pgid: int) -> bool:
