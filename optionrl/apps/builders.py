@@ -37,6 +37,7 @@ from optionrl.train.algorithms import (
     env_action_spec,
     observation_shapes,
 )
+from optionrl.train.env_checks import FiniteObservations
 from optionrl.transforms import make_option_transforms
 
 BATCHING = ("native", "serial", "parallel", "single")
@@ -111,9 +112,12 @@ def _normalization_transforms(env_cfg: DictConfig) -> tuple[list[Any], list[Any]
 
 
 def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBase:
-    """Base env (batched as configured) + [``DoubleToFloat``] + ``transforms`` +
-    [``ObservationNormalization``] + StepCounter, RewardSum + [``RewardScaling``] (+ options).
+    """Base env (batched as configured) + ``FiniteObservations`` + [``DoubleToFloat``] +
+    ``transforms`` + [``ObservationNormalization``] + StepCounter, RewardSum +
+    [``RewardScaling``] (+ options).
 
+    ``FiniteObservations`` (:mod:`optionrl.train.env_checks`) stops the run at the first NaN
+    or infinite observation, naming the env, the key and the step, before anything reads it.
     ``DoubleToFloat`` is added whenever the base env's specs hold float64 entries (MuJoCo
     Gymnasium envs emit float64 observations), so every env meets the float32 networks.
     Reward scaling comes after ``RewardSum``: logged episode returns stay in the env's units.
@@ -136,8 +140,6 @@ def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBa
         base = ParallelEnv(int(env_cfg.num_envs), factory)
     else:
         raise ValueError(f"env.batching must be one of {BATCHING}, got {batching!r}")
-    from optionrl.train.env_checks import FiniteObservations
-
     # first of all: a NaN observation is reported naming the env before anything uses it
     transforms = [FiniteObservations.after(base, env_cfg.factory.get("_target_"))]
     transforms += [DoubleToFloat()] if _has_float64(base) else []
