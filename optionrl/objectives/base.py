@@ -101,10 +101,13 @@ class OptionLossBase(LossModule):
         loss_critic_type: str,
         normalize_advantage: bool,
         state_value: StateValueMode,
+        option_balance_coeff: float = 0.0,
         gamma: None = None,
         lmbda: None = None,
     ):
         reject_ctor_value_hyperparams(type(self).__name__, gamma, lmbda)
+        if not option_balance_coeff >= 0.0:
+            raise ValueError(f"option_balance_coeff must be >= 0, got {option_balance_coeff}")
         super().__init__()
         if agent is not None:
             given = [p for p in (policy, termination, option_policy, critic) if p is not None]
@@ -137,6 +140,7 @@ class OptionLossBase(LossModule):
         self.loss_critic_type = loss_critic_type
         self.normalize_advantage = normalize_advantage
         self.state_value = state_value
+        self.option_balance_coeff = option_balance_coeff
 
     # -- value estimator -------------------------------------------------------------------
     def make_value_estimator(
@@ -239,6 +243,14 @@ class OptionLossBase(LossModule):
         q_taken = gather_option(q, tensordict.get(self.tensor_keys.option))
         loss = distance_loss(target.detach(), q_taken, loss_function=self.loss_critic_type)
         out.set("loss_critic", self.critic_coeff * loss.mean())
+
+    def _usage_balance_terms(self, probs: torch.Tensor, out: TensorDict) -> None:
+        """c_bal KL(u_bar || uniform) of pi_Omega's marginal usage over the batch's states
+        (:func:`~optionrl.objectives.terms.usage_balance`); nothing when c_bal = 0."""
+        if self.option_balance_coeff > 0:
+            balance = terms.usage_balance(probs)
+            out.set("option_usage_kl", balance.detach())
+            out.set("loss_option_balance", self.option_balance_coeff * balance)
 
     def _termination_terms(
         self, tensordict: TensorDictBase, q: torch.Tensor, v: torch.Tensor, out: TensorDict

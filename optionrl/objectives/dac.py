@@ -330,6 +330,7 @@ class DACLoss(OptionLossBase):
         master_coeff: float = 1.0,
         loss_critic_type: str = "smooth_l1",
         normalize_advantage: bool = False,
+        option_balance_coeff: float = 0.0,
         gamma: None = None,
         lmbda: None = None,
     ):
@@ -347,6 +348,7 @@ class DACLoss(OptionLossBase):
             loss_critic_type=loss_critic_type,
             normalize_advantage=normalize_advantage,
             state_value="policy",
+            option_balance_coeff=option_balance_coeff,
             gamma=gamma,
             lmbda=lmbda,
         )
@@ -407,6 +409,7 @@ class DACLoss(OptionLossBase):
         beta, probs = acting_option_choice(self.values, tensordict, prev, self.behaviour)
         stay = one_hot(prev, probs.shape[-1]).to(probs.dtype)
         pi_high = master_policy(beta.unsqueeze(-1), stay, probs, is_init.unsqueeze(-1))
+        self._usage_balance_terms(probs, out)
         log_prob = gather_option(pi_high, option).log()
         old_prob = master_policy(
             self._per_step(tensordict, tk.termination_prob),

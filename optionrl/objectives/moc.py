@@ -98,16 +98,13 @@ from torchrl.objectives.utils import distance_loss
 from optionrl import keys
 from optionrl.modules.agent import OptionAgent
 from optionrl.modules.executor import OptionExecutor
-from optionrl.modules.option_policy import PolicyOverOptions
 from optionrl.modules.protocols import (
-    CriticPart,
     IntraOptionPart,
-    TerminationPart,
     check_part,
 )
 from optionrl.objectives import terms
 from optionrl.objectives.base import OptionLossBase
-from optionrl.objectives.ppoc import OptionPolicySteps, PPOCLoss
+from optionrl.objectives.ppoc import PPOCLoss
 from optionrl.objectives.value import (
     OptionGAE,
     StateValueMode,
@@ -404,53 +401,10 @@ class MOCLoss(PPOCLoss):
     default_keys = _AcceptedKeys
     value_estimator_class: ClassVar[type[OptionGAE]] = MOCEstimator
 
-    def __init__(
-        self,
-        agent: OptionAgent | None = None,
-        *,
-        policy: IntraOptionPart | None = None,
-        termination: TerminationPart | None = None,
-        option_policy: PolicyOverOptions | None = None,
-        critic: CriticPart | None = None,
-        eta: float = 0.9,
-        clip_epsilon: float = 0.2,
-        entropy_coeff: float = 0.01,
-        option_entropy_coeff: float = 0.01,
-        critic_coeff: float = 1.0,
-        termination_coeff: float = 1.0,
-        option_policy_coeff: float = 1.0,
-        termination_margin: float = 0.01,
-        option_policy_steps: OptionPolicySteps = "switch",
-        clip_option_policy: bool = True,
-        loss_critic_type: str = "smooth_l1",
-        normalize_advantage: bool = False,
-        state_value: StateValueMode = "policy",
-        gamma: None = None,
-        lmbda: None = None,
-    ):
+    def __init__(self, agent: OptionAgent | None = None, *, eta: float = 0.9, **kwargs: Any):
         if not 0.0 <= eta <= 1.0:
             raise ValueError(f"eta must be in [0, 1], got {eta}")
-        super().__init__(
-            agent,
-            policy=policy,
-            termination=termination,
-            option_policy=option_policy,
-            critic=critic,
-            clip_epsilon=clip_epsilon,
-            entropy_coeff=entropy_coeff,
-            option_entropy_coeff=option_entropy_coeff,
-            critic_coeff=critic_coeff,
-            termination_coeff=termination_coeff,
-            option_policy_coeff=option_policy_coeff,
-            termination_margin=termination_margin,
-            option_policy_steps=option_policy_steps,
-            clip_option_policy=clip_option_policy,
-            loss_critic_type=loss_critic_type,
-            normalize_advantage=normalize_advantage,
-            state_value=state_value,
-            gamma=gamma,
-            lmbda=lmbda,
-        )
+        super().__init__(agent, **kwargs)
         self.eta = eta
 
     @property
@@ -513,6 +467,7 @@ class MOCLoss(PPOCLoss):
         self._multi_critic_terms(tensordict, q, weights, out)
         self._multi_termination_terms(tensordict, q, v, out)
         self._option_policy_terms(tensordict, option_dist, out)
+        self._usage_balance_terms(option_dist.probs, out)
         return out
 
     def _multi_critic_terms(

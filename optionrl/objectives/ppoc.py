@@ -12,7 +12,10 @@ Loss terms, each a scalar entry of the output TensorDict (their sum is the total
 * ``loss_option_policy`` = c_Omega mean_{t in M} -min(r_t A^Omega_t, clip(r_t) A^Omega_t)
   with r_t = pi_Omega(w_t | s_t) / pi_Omega,old(w_t | s_t), A^Omega_t = Q(s_t, w_t) - V(s_t)
   (or -log pi_Omega(w_t | s_t) A^Omega_t when ``clip_option_policy=False``);
-* ``loss_option_entropy`` = -c_HOmega mean_{t in M} H(pi_Omega(. | s_t)).
+* ``loss_option_entropy`` = -c_HOmega mean_{t in M} H(pi_Omega(. | s_t));
+* ``loss_option_balance`` (only with ``option_balance_coeff`` c_bal > 0; optionrl's own remedy
+  against collapse) = c_bal KL(u_bar || uniform), u_bar = mean_t pi_Omega(. | s_t) over every
+  step of the batch: the usage the policy over options implies, pulled towards even use.
 
 M (``option_policy_steps``): ``"switch"`` (default) keeps only the steps where w_t was actually
 drawn from pi_Omega (``is_init`` or ``termination``), the on-policy choice: elsewhere w_t = w_{t-1}
@@ -110,6 +113,7 @@ class PPOCLoss(OptionLossBase):
         loss_critic_type: str = "smooth_l1",
         normalize_advantage: bool = False,
         state_value: StateValueMode = "policy",
+        option_balance_coeff: float = 0.0,
         gamma: None = None,
         lmbda: None = None,
     ):
@@ -126,6 +130,7 @@ class PPOCLoss(OptionLossBase):
             loss_critic_type=loss_critic_type,
             normalize_advantage=normalize_advantage,
             state_value=state_value,
+            option_balance_coeff=option_balance_coeff,
             gamma=gamma,
             lmbda=lmbda,
         )
@@ -167,6 +172,7 @@ class PPOCLoss(OptionLossBase):
         self._critic_terms(tensordict, q, out)
         self._termination_terms(tensordict, q, v, out)
         self._option_policy_terms(tensordict, option_dist, out)
+        self._usage_balance_terms(option_dist.probs, out)
         return out
 
     def _option_policy_mask(self, tensordict: TensorDictBase) -> torch.Tensor | None:

@@ -7,7 +7,10 @@
 * termination (Bacon et al. 2017 termination gradient theorem, with margin xi as the
   deliberation cost of Harb et al. 2018): L = beta(s_t, w_{t-1}) (Q(s_t, w_{t-1}) - V(s_t) + xi),
   the bracket held constant;
-* masked mean: sum(x m) / max(sum(m), 1) (:func:`masked_means` shares m's count over terms).
+* masked mean: sum(x m) / max(sum(m), 1) (:func:`masked_means` shares m's count over terms);
+* usage balance (optionrl's own regulariser against collapse): KL(u_bar || uniform) =
+  sum_k u_bar_k log(K u_bar_k), u_bar = mean_t pi_Omega(. | s_t), the marginal option usage
+  the policy over options implies over the batch's states.
 """
 
 from __future__ import annotations
@@ -69,3 +72,20 @@ def entropy(dist: torch.distributions.Distribution) -> torch.Tensor:
     except NotImplementedError:
         sample = dist.rsample() if dist.has_rsample else dist.sample()
         return -dist.log_prob(sample)
+
+
+def usage_balance(probs: torch.Tensor) -> torch.Tensor:
+    """KL(u_bar || uniform) = sum_k u_bar_k log(K u_bar_k) >= 0 of the marginal usage
+    u_bar = mean over every batch dim of ``probs`` [*B, K] (0 log 0 = 0); 0 exactly when the
+    options are used evenly, log K when one takes every state. A scalar, differentiable in
+    ``probs``.
+
+    Examples:
+        >>> usage_balance(torch.tensor([[0.5, 0.5], [0.5, 0.5]]))
+        tensor(0.)
+        >>> round(usage_balance(torch.tensor([[1.0, 0.0], [1.0, 0.0]])).item(), 4)  # log 2
+        0.6931
+    """
+    marginal = probs.reshape(-1, probs.shape[-1]).mean(0)
+    n_options = probs.shape[-1]
+    return torch.xlogy(marginal, marginal * n_options).sum()
