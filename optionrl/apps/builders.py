@@ -37,6 +37,7 @@ from optionrl.train.algorithms import (
     env_action_spec,
     observation_shapes,
 )
+from optionrl.train.coefficients import coefficient_schedules
 from optionrl.train.env_checks import FiniteObservations
 from optionrl.transforms import make_option_transforms
 
@@ -163,20 +164,28 @@ def build_algorithm(cfg: DictConfig, env: EnvBase, options: OptionTable | None) 
     obs_keys = list(cfg.env.observation_keys)
     action_key = cfg.env.get("action_key", "action")
     if options is None:
-        return build_ppo_algorithm(
+        algorithm = build_ppo_algorithm(
             algo_cfg, env, loss_factory, observation_keys=obs_keys, action_key=action_key
         )
-    check_option_features(env, options)
-    algo_cfg["n_options"] = options.n_options
-    return build_option_algorithm(
-        algo_cfg,
-        env,
-        loss_factory,
-        observation_keys=obs_keys,
-        action_key=action_key,
-        option_features=None if options.features is None else list(options.features),
-        option_feature_key=options.feature_key,
-    )
+    else:
+        check_option_features(env, options)
+        algo_cfg["n_options"] = options.n_options
+        algorithm = build_option_algorithm(
+            algo_cfg,
+            env,
+            loss_factory,
+            observation_keys=obs_keys,
+            action_key=action_key,
+            option_features=None if options.features is None else list(options.features),
+            option_feature_key=options.feature_key,
+        )
+    try:
+        algorithm.coefficient_schedules = coefficient_schedules(
+            algorithm.loss, algo_cfg.get("coefficient_schedule")
+        )
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
+    return algorithm
 
 
 def check_option_features(env: EnvBase, options: OptionTable) -> None:

@@ -77,6 +77,8 @@ class AlgoConfig:
     minibatch_size: int | None = 256
     max_grad_norm: float | None = 0.5
     loss: Any = None
+    # {loss coefficient: {start, end, frames}}: linear in frames (optionrl/train/coefficients.py)
+    coefficient_schedule: Any = None
 
 
 @dataclass

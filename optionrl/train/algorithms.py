@@ -15,7 +15,7 @@ The algorithms share one interface (:class:`Algorithm`):
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -28,6 +28,7 @@ from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhNorm
 from torchrl.objectives import LossModule, ValueEstimators
 
 from optionrl.modules import OptionAgent, OptionFeature, build_option_agent
+from optionrl.train.coefficients import LinearSchedule
 
 OPTION_ALGORITHMS = ("ppoc", "oc", "dac", "moc", "ioc", "ioc_oc")
 ALGORITHMS = (*OPTION_ALGORITHMS, "ppo")
@@ -50,6 +51,8 @@ class Algorithm:
     param_groups: list[dict[str, Any]]
     agent: OptionAgent | None = None
     n_options: int | None = None
+    #: loss coefficients set from the frame count before each update (``coefficients.py``)
+    coefficient_schedules: dict[str, LinearSchedule] = field(default_factory=dict)
 
 
 def observation_shapes(env: EnvBase, observation_keys: Sequence[str]) -> dict[str, tuple]:

@@ -39,6 +39,7 @@ from optionrl.train.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
+from optionrl.train.coefficients import apply_coefficient_schedules
 from optionrl.train.collectors import (
     BACKENDS,
     WORKER_BACKENDS,
@@ -421,6 +422,9 @@ class Trainer:
             if self._overlap is not None:
                 self._dispatch()
                 self._apply_stage(stage)
+            metrics |= apply_coefficient_schedules(
+                self.algorithm.loss, self.algorithm.coefficient_schedules, self.frames
+            )
             metrics |= self.learn(batch)
             self._apply_stage()
             learned = time.monotonic()
