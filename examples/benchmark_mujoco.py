@@ -245,8 +245,11 @@ def option_health_rows(run_dir: Path) -> dict[str, np.ndarray]:
     if usage is None:
         return {}
     frames, shares = usage
+    ranked = np.sort(shares, axis=0)
     return {
-        "top_share": np.column_stack([frames, shares.max(axis=0)]),
+        "top_share": np.column_stack([frames, ranked[-1]]),
+        # the second most used option's share (examples/option_health.py: "alive")
+        "second_share": np.column_stack([frames, ranked[-2] if len(ranked) > 1 else 0 * frames]),
         "duration": scalar_rows(run_dir, "option_duration"),
         "run_length": scalar_rows(run_dir, "option_run_length"),
         "usage_entropy": scalar_rows(run_dir, "option_usage_entropy"),
@@ -357,15 +360,20 @@ def mean_band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def draw_runs(
-    ax: plt.Axes, algos: dict[str, list[Run]], budget: int, rows_of: Callable[[Run], np.ndarray]
+    ax: plt.Axes,
+    algos: dict[str, list[Run]],
+    budget: int,
+    rows_of: Callable[[Run], np.ndarray],
+    colors: dict[str, str] = COLORS,
 ) -> None:
     """On ``ax``, per algorithm, the mean over the complete seeds of ``rows_of(run)`` (rows
     ``[frames, value]``) averaged in :data:`WINDOWS` frame windows, with its 95% band;
-    incomplete runs dotted, one by one. Runs whose rows are empty are left out."""
+    incomplete runs dotted, one by one. Runs whose rows are empty are left out; ``colors``
+    maps each algorithm (or arm) to its colour."""
     edges = np.linspace(0, budget, WINDOWS + 1)
     centres = (edges[:-1] + edges[1:]) / 2
     for algo, runs in algos.items():
-        color, label = COLORS.get(algo, "k"), LABELS.get(algo, algo)
+        color, label = colors.get(algo, "k"), LABELS.get(algo, algo)
         drawn = [r for r in runs if len(rows_of(r))]
         done = [r for r in drawn if r.complete(budget)]
         if done:
