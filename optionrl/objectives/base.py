@@ -17,7 +17,7 @@ with ``default_value_hyperparams``). Q, beta and pi_Omega at explicit states com
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -34,6 +34,7 @@ from optionrl.modules.protocols import (
     check_part,
 )
 from optionrl.objectives import terms
+from optionrl.objectives.diversity import option_diversity
 from optionrl.objectives.value import (
     OptionGAE,
     OptionValueTerms,
@@ -43,6 +44,10 @@ from optionrl.objectives.value import (
 )
 
 LOSS_CRITIC_TYPES: tuple[str, ...] = ("l1", "l2", "smooth_l1")
+#: What the termination gradient follows: the advantage of the option that ends (Bacon et al.
+#: 2017) or the options' diversity at the state (TDEOC, :mod:`~optionrl.objectives.diversity`).
+TerminationObjective = Literal["advantage", "diversity"]
+TERMINATION_OBJECTIVES: tuple[str, ...] = ("advantage", "diversity")
 
 
 def reject_ctor_value_hyperparams(loss_name: str, gamma: object, lmbda: object) -> None:
@@ -102,10 +107,16 @@ class OptionLossBase(LossModule):
         normalize_advantage: bool,
         state_value: StateValueMode,
         option_balance_coeff: float = 0.0,
+        termination_objective: TerminationObjective = "advantage",
         gamma: None = None,
         lmbda: None = None,
     ):
         reject_ctor_value_hyperparams(type(self).__name__, gamma, lmbda)
+        if termination_objective not in TERMINATION_OBJECTIVES:
+            raise ValueError(
+                f"termination_objective must be one of {TERMINATION_OBJECTIVES}, got "
+                f"{termination_objective!r}"
+            )
         if not option_balance_coeff >= 0.0:
             raise ValueError(f"option_balance_coeff must be >= 0, got {option_balance_coeff}")
         super().__init__()
@@ -141,6 +152,7 @@ class OptionLossBase(LossModule):
         self.normalize_advantage = normalize_advantage
         self.state_value = state_value
         self.option_balance_coeff = option_balance_coeff
+        self.termination_objective = termination_objective
 
     # -- value estimator -------------------------------------------------------------------
     def make_value_estimator(
@@ -255,15 +267,24 @@ class OptionLossBase(LossModule):
     def _termination_terms(
         self, tensordict: TensorDictBase, q: torch.Tensor, v: torch.Tensor, out: TensorDict
     ) -> None:
-        """c_beta mean_{not is_init} beta(s_t, w_{t-1}) (Q(s_t, w_{t-1}) - V(s_t) + xi).
+        """c_beta mean_{not is_init} beta(s_t, w_{t-1}) (Q(s_t, w_{t-1}) - V(s_t) + xi), or
+        with ``termination_objective="diversity"`` (TDEOC) -c_beta mean_{not is_init}
+        beta(s_t, w_{t-1}) D_hat(s_t) (:mod:`~optionrl.objectives.diversity`).
 
-        ``q`` = Q(s_t, .) and ``v`` = V(s_t) are held constant (detached here).
+        ``q`` = Q(s_t, .) and ``v`` = V(s_t) are held constant (detached here), as is D.
         """
         is_init = self._per_step(tensordict, self.tensor_keys.is_init).bool()
         prev = tensordict.get(self.tensor_keys.prev_option).masked_fill(is_init, 0)
         beta = self.values.beta(tensordict, prev)
-        advantage = gather_option(q.detach(), prev) - v.detach()
-        per_step = terms.termination_objective(beta, advantage, self.termination_margin)
+        if self.termination_objective == "diversity":
+            diversity = option_diversity(self.policy, tensordict).reshape(beta.shape)
+            standardized = torch.zeros_like(diversity)
+            standardized[~is_init] = terms.standardize(diversity[~is_init])
+            per_step = -beta * standardized
+            out.set("option_diversity", diversity.mean())
+        else:
+            advantage = gather_option(q.detach(), prev) - v.detach()
+            per_step = terms.termination_objective(beta, advantage, self.termination_margin)
         loss, prob = terms.masked_means(~is_init, per_step, beta.detach())
         out.set("loss_termination", self.termination_coeff * loss)
         out.set("termination_prob", prob)

@@ -34,7 +34,7 @@ from optionrl.modules.protocols import (
     TerminationPart,
 )
 from optionrl.objectives import terms
-from optionrl.objectives.base import OptionLossBase
+from optionrl.objectives.base import OptionLossBase, TerminationObjective
 from optionrl.objectives.value import StateValueMode
 
 
@@ -95,6 +95,7 @@ class OptionCriticLoss(OptionLossBase):
         loss_critic_type: str = "l2",
         normalize_advantage: bool = False,
         state_value: StateValueMode = "max",
+        termination_objective: TerminationObjective = "advantage",
         gamma: None = None,
         lmbda: None = None,
     ):
@@ -111,6 +112,7 @@ class OptionCriticLoss(OptionLossBase):
             loss_critic_type=loss_critic_type,
             normalize_advantage=normalize_advantage,
             state_value=state_value,
+            termination_objective=termination_objective,
             gamma=gamma,
             lmbda=lmbda,
         )

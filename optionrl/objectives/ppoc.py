@@ -36,7 +36,7 @@ from optionrl.modules.agent import OptionAgent
 from optionrl.modules.option_policy import PolicyOverOptions
 from optionrl.modules.protocols import CriticPart, IntraOptionPart, TerminationPart
 from optionrl.objectives import terms
-from optionrl.objectives.base import OptionLossBase
+from optionrl.objectives.base import OptionLossBase, TerminationObjective
 from optionrl.objectives.value import StateValueMode, gather_option, state_value
 
 OptionPolicySteps = Literal["switch", "all"]
@@ -114,6 +114,7 @@ class PPOCLoss(OptionLossBase):
         normalize_advantage: bool = False,
         state_value: StateValueMode = "policy",
         option_balance_coeff: float = 0.0,
+        termination_objective: TerminationObjective = "advantage",
         gamma: None = None,
         lmbda: None = None,
     ):
@@ -131,6 +132,7 @@ class PPOCLoss(OptionLossBase):
             normalize_advantage=normalize_advantage,
             state_value=state_value,
             option_balance_coeff=option_balance_coeff,
+            termination_objective=termination_objective,
             gamma=gamma,
             lmbda=lmbda,
         )
