@@ -42,6 +42,7 @@ def _modules_to_doctest() -> list[str]:
         prefix = package.__name__ + "."
         names |= {info.name for info in pkgutil.iter_modules(package.__path__, prefix)}
     names |= {"optionrl.transforms", "optionrl.keys"}
+    names |= {"optionrl.train.evaluation", "optionrl.train.coefficients"}
     return sorted(names)
 
 

@@ -37,8 +37,8 @@ from optionrl.normalization import (
     normalization_transforms,
 )
 from optionrl.train.checkpoint import load_checkpoint
+from optionrl.train.evaluation import evaluate
 from optionrl.train.task_hooks import collect_task_state
-from optionrl.train.trainer import evaluate
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
@@ -465,7 +465,7 @@ def test_mujoco_preset_trains_checkpoints_resumes_and_evaluates_with_its_statist
     experiment, _ = load_policy(straight / "checkpoints" / "last.pt")
     try:
         assert_same_state(state["env_task_state"], collect_task_state(experiment.env))
-        evaluate(experiment.env, experiment.algorithm.policy, max_steps=20, min_episodes=1)
+        evaluate(experiment.env, experiment.algorithm.policy, max_steps=20, episodes=1)
         assert_same_state(state["env_task_state"], collect_task_state(experiment.env))
     finally:
         experiment.close()

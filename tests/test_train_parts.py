@@ -33,8 +33,8 @@ from optionrl.train.diagnostics import (
     episode_stats,
     option_stats,
 )
+from optionrl.train.evaluation import evaluate
 from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
-from optionrl.train.trainer import evaluate
 from optionrl_envs.four_rooms import FourRoomsEnv
 
 

@@ -37,7 +37,7 @@ from optionrl.apps.experiment import CHECKPOINT_POLICY_SECTIONS, experiment_from
 from optionrl.apps.schema import ConfigError
 from optionrl.apps.train import seed_everything
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
-from optionrl.train.trainer import evaluate
+from optionrl.train.evaluation import evaluate
 from optionrl.train.video import record_video
 
 
@@ -116,7 +116,7 @@ def run_eval(cfg: DictConfig) -> dict[str, float]:
                 experiment.env,
                 policy,
                 max_steps=int(cfg.max_steps),
-                min_episodes=int(cfg.episodes),
+                episodes=int(cfg.episodes),
                 n_options=experiment.algorithm.n_options,
                 exploration=exploration,
             )

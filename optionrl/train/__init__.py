@@ -13,9 +13,10 @@ Public API::
 from optionrl.train.algorithms import Algorithm, build_option_algorithm, build_ppo_algorithm
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from optionrl.train.diagnostics import episode_stats, option_stats
+from optionrl.train.evaluation import evaluate
 from optionrl.train.loggers import make_logger, read_csv_scalar
 from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
-from optionrl.train.trainer import Trainer, TrainSettings, evaluate
+from optionrl.train.trainer import Trainer, TrainSettings
 
 __all__ = [
     "Algorithm",

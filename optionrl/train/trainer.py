@@ -25,11 +25,10 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
-from optionrl.normalization import frozen_normalization
 from optionrl.stages import StageSchedule
 from optionrl.train.algorithms import Algorithm
 from optionrl.train.checkpoint import (
@@ -49,6 +48,7 @@ from optionrl.train.collectors import (
 )
 from optionrl.train.diagnostics import OptionHealth, episode_stats, option_stats
 from optionrl.train.env_checks import NonFiniteObservation
+from optionrl.train.evaluation import evaluate
 from optionrl.train.loggers import log_scalars
 from optionrl.train.overlap import OverlappedBatches
 from optionrl.train.signals import GracefulStop, StopNow
@@ -200,47 +200,6 @@ def progress_postfix(
 def loss_total(loss_td: TensorDictBase) -> torch.Tensor:
     """Sum of every ``loss_*`` entry (the contract's convention)."""
     return sum(v for k, v in loss_td.items() if k.startswith("loss_"))
-
-
-def evaluate(
-    env: EnvBase,
-    policy: Callable,
-    *,
-    max_steps: int,
-    min_episodes: int = 1,
-    n_options: int | None = None,
-    exploration: ExplorationType = ExplorationType.DETERMINISTIC,
-) -> dict[str, float]:
-    """Rollouts of ``policy`` under ``exploration`` (default: the mode of every distribution);
-    mean return and length of finished episodes. Rolls ``max_steps`` steps at a time until
-    ``min_episodes`` have finished (at most ``min_episodes`` rounds); if none finished, reports
-    the partial return of the rollout. With ``n_options``, also the option behaviour over every
-    step rolled (:func:`~optionrl.train.diagnostics.option_stats`, as ``eval/option_...``).
-    The env's normalisation statistics are frozen for the rollouts, under any ``exploration``
-    (:func:`~optionrl.normalization.frozen_normalization`)."""
-    returns, lengths, rollouts = [], [], []
-    with torch.no_grad(), set_exploration_type(exploration), frozen_normalization(env):
-        for _ in range(max(min_episodes, 1)):
-            td = env.rollout(max_steps, policy, break_when_any_done=False)
-            rollouts.append(td)
-            done = td.get(("next", "done")).squeeze(-1)
-            returns.append(td.get(("next", "episode_reward")).squeeze(-1)[done])
-            lengths.append(td.get(("next", "step_count")).squeeze(-1)[done].float())
-            if sum(len(r) for r in returns) >= min_episodes:
-                break
-    options = {}
-    if n_options is not None:  # (each round starts with a reset, so is_init marks the seams)
-        steps = torch.cat(rollouts, dim=-1)
-        options = {f"eval/{k}": v for k, v in option_stats(steps, n_options).items()}
-    finished = torch.cat(returns)
-    if len(finished) == 0:
-        partial = td.get(("next", "episode_reward"))[..., -1, :].mean().item()
-        return {"eval/episode_return": partial, "eval/episodes": 0.0} | options
-    return {
-        "eval/episode_return": finished.mean().item(),
-        "eval/episode_length": torch.cat(lengths).mean().item(),
-        "eval/episodes": float(len(finished)),
-    } | options
 
 
 class Trainer:
@@ -579,7 +538,7 @@ class Trainer:
             self.eval_env,
             self.algorithm.policy,
             max_steps=self.settings.eval_max_steps,
-            min_episodes=self.settings.eval_episodes,
+            episodes=self.settings.eval_episodes,
             n_options=self.algorithm.n_options,
         )
 
