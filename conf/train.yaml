@@ -74,7 +74,7 @@ checkpoint:
 
 eval:
   every: 10 # iterations; 0 disables periodic evaluation
-  episodes: 4 # episodes per evaluation (at least; a batched env finishes several at once)
+  episodes: 4 # episodes per evaluation: the first 4 to end (a batched env ends several at once)
   max_steps: 1000 # steps per eval rollout
 
 hydra:

@@ -93,3 +93,25 @@ def test_reissued_sweep_with_resume_auto_continues_every_job(tmp_path):
         state = load_checkpoint(sweep / f"experiment=tiny,seed={seed}" / "checkpoints" / "last.pt")
         assert state["counters"]["frames"] == 128 and state["config"]["seed"] == seed
     assert "resumed" in (sweep / "experiment=tiny,seed=0" / "train.log").read_text()
+
+
+def test_a_quiet_run_ends_with_where_it_went_and_how_to_go_on(tmp_path):
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "optionrl.apps.train",
+            "experiment=tiny",
+            "eval.every=0",
+            "run_dir='job,seed=1'",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    last = result.stdout.strip().splitlines()[-1]
+    checkpoint = tmp_path / "job,seed=1" / "checkpoints" / "last.pt"
+    assert last.startswith(f"optionrl-train: the run is in {tmp_path / 'job,seed=1'};")
+    assert "resume=auto" in last and f"optionrl-eval \"checkpoint='{checkpoint}'\"" in last

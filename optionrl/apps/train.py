@@ -42,7 +42,7 @@ from optionrl.apps.schema import ConfigError, check_budget, check_ranges, regist
 from optionrl.apps.trust import check_trusted_config, check_trusted_overrides, config_targets
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.loggers import make_logger
-from optionrl.train.trainer import CHECKPOINT_SECTIONS, WARM_START_SECTIONS
+from optionrl.train.trainer import CHECKPOINT_SECTIONS, WARM_START_SECTIONS, RunAborted
 
 CONFIG_MODULE = "optionrl.conf"
 register_schemas()
@@ -167,8 +167,6 @@ def main(cfg: DictConfig) -> float:
     Exit codes: 1 for bad input and for a run that ended early by a fault
     (:class:`~optionrl.train.trainer.RunAborted`), ``128 + signum`` after a stop signal (also
     when a second one stopped the run at once); each with its message and no traceback."""
-    from optionrl.train.trainer import RunAborted
-
     try:
         metrics = run(cfg, overrides=list(HydraConfig.get().overrides.task))
     except (ConfigError, CheckpointError) as err:  # bad input: the message says it all
@@ -177,9 +175,21 @@ def main(cfg: DictConfig) -> float:
     except RunAborted as err:  # the message says what is lost and how to continue
         log.error("%s", err)
         sys.exit(err.exit_code)
+    print(where_the_run_went(output_dir(cfg)))
     if "stopped_by_signal" in metrics:
         sys.exit(128 + int(metrics["stopped_by_signal"]))
     return float(metrics.get("eval/episode_return", metrics.get("episode_return", float("nan"))))
+
+
+def where_the_run_went(run_dir: Path) -> str:
+    """The app's last line: where the run is, and how to continue or evaluate it (a path that
+    holds ``=`` or ``,``, as a sweep job's does, quoted for Hydra)."""
+    checkpoint = str(run_dir / "checkpoints" / "last.pt")
+    value = f"'{checkpoint}'" if set("=,") & set(checkpoint) else checkpoint
+    return (
+        f"optionrl-train: the run is in {run_dir}; continue it by re-running the same command "
+        f'with resume=auto; evaluate it with: optionrl-eval "checkpoint={value}"'
+    )
 
 
 if __name__ == "__main__":
