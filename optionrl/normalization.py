@@ -45,7 +45,7 @@ from torchrl.envs import EnvBase, Transform
 from torchrl.envs.transforms.utils import _get_reset
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from optionrl.train.task_hooks import env_stack
+from optionrl.env_stack import env_stack
 
 #: Exploration types under which statistics update (None: outside any set_exploration_type).
 UPDATING_EXPLORATION = (None, ExplorationType.RANDOM)

@@ -113,12 +113,12 @@ def _normalization_transforms(env_cfg: DictConfig) -> tuple[list[Any], list[Any]
 
 
 def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBase:
-    """Base env (batched as configured) + ``FiniteObservations`` + [``DoubleToFloat``] +
-    ``transforms`` + [``ObservationNormalization``] + StepCounter, RewardSum +
-    [``RewardScaling``] (+ options).
+    """Base env (batched as configured) + [``DoubleToFloat``] + ``transforms`` +
+    [``ObservationNormalization``] + StepCounter, RewardSum + [``RewardScaling``] (+ options) +
+    ``FiniteObservations``.
 
     ``FiniteObservations`` (:mod:`optionrl.train.env_checks`) stops the run at the first NaN
-    or infinite observation, naming the env, the key and the step, before anything reads it.
+    or infinite observation, naming the env, the key and the step, before the policy reads it.
     ``DoubleToFloat`` is added whenever the base env's specs hold float64 entries (MuJoCo
     Gymnasium envs emit float64 observations), so every env meets the float32 networks.
     Reward scaling comes after ``RewardSum``: logged episode returns stay in the env's units.
@@ -142,12 +142,14 @@ def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBa
     else:
         raise ValueError(f"env.batching must be one of {BATCHING}, got {batching!r}")
     # first of all: a NaN observation is reported naming the env before anything uses it
-    transforms = [FiniteObservations.after(base, env_cfg.factory.get("_target_"))]
-    transforms += [DoubleToFloat()] if _has_float64(base) else []
+    transforms = [DoubleToFloat()] if _has_float64(base) else []
     transforms += [instantiate(t) for t in env_cfg.get("transforms") or []]
     transforms += [*observation_norm, StepCounter(), RewardSum(), *reward_scaling]
     if n_options is not None:
         transforms.append(make_option_transforms(n_options))
+    # last, so that the task-state paths of the transforms before it (transform<i>, saved in
+    # checkpoints) are those of runs saved before the check existed
+    transforms.append(FiniteObservations.after(base, env_cfg.factory.get("_target_")))
     env = TransformedEnv(base, Compose(*transforms))
     env.set_seed(seed)
     return env

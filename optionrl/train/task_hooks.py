@@ -20,43 +20,12 @@ key starts with ``task_`` (e.g. ``("next", "task_level")``) is logged as its bat
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 from tensordict import TensorDictBase
-from torchrl.envs import Compose, EnvBase, ParallelEnv, SerialEnv, Transform, TransformedEnv
+from torchrl.envs import EnvBase
 
-
-def flat_transforms(transform: Transform) -> Iterator[Transform]:
-    """The leaf transforms of a (possibly nested) ``Compose``, in order."""
-    if isinstance(transform, Compose):
-        for t in transform.transforms:
-            yield from flat_transforms(t)
-    else:
-        yield transform
-
-
-def env_stack(env: Any) -> Iterator[tuple[str, Any]]:
-    """Yield ``(path, object)`` for the env, its base envs, transforms and serial sub-envs."""
-    yield "env", env
-    if isinstance(env, TransformedEnv):
-        for i, transform in enumerate(flat_transforms(env.transform)):
-            yield f"transform{i}", transform
-        for path, obj in env_stack(env.base_env):
-            yield f"base.{path}", obj
-    elif isinstance(env, SerialEnv) and not isinstance(env, ParallelEnv):
-        for i, sub in enumerate(env.__dict__.get("_envs") or []):
-            for path, obj in env_stack(sub):
-                yield f"sub{i}.{path}", obj
-
-
-def hook(obj: Any, name: str) -> Any | None:
-    """The bound method ``name`` if ``obj``'s class defines it, else None.
-
-    Looked up on the class: ``TransformedEnv`` and batched envs forward unknown attributes to
-    their base envs, so ``hasattr`` would find each hook several times.
-    """
-    return getattr(obj, name) if callable(getattr(type(obj), name, None)) else None
+from optionrl.env_stack import env_stack, hook
 
 
 def collect_task_state(env: EnvBase) -> dict[str, Any]:

@@ -1,6 +1,6 @@
 """Video of a policy: frames from the env's ``render_frame`` hook, written as an MP4.
 
-Any object in the env stack (:func:`optionrl.train.task_hooks.env_stack`: the env, its base envs,
+Any object in the env stack (:func:`optionrl.env_stack.env_stack`: the env, its base envs,
 transforms, serial sub-envs) may define ``render_frame() -> np.ndarray``, an RGB image
 ``(height, width, 3)`` of ``uint8`` showing the current state (the snake goal env renders its
 first snake offscreen with the goal marked; Four Rooms draws the grid). :func:`record_video`
@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
-from optionrl.train.task_hooks import env_stack, hook
+from optionrl.env_stack import env_stack, hook
 
 
 def frame_renderer(env: EnvBase) -> Callable[[], np.ndarray]:
