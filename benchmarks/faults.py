@@ -47,6 +47,7 @@ TINY = ["experiment=tiny", "eval.every=0"]
 LONG = [*TINY, "total_frames=64000"]
 BATCH = 64  # the tiny experiment's collector.frames_per_batch
 TIMEOUT_S = 180
+SIGINT_EXIT = 128 + signal.SIGINT  # the documented exit code of a run stopped by SIGINT
 
 
 @dataclass
@@ -199,55 +200,40 @@ def worker_pids(pid: int) -> list[int]:
 
 
 # ---------------------------------------------------------------------------- the faults
-def second_signal(work: Path, extra: list[str]) -> Row:
-    """SIGINT, then a second SIGINT 1 s later (past the repeat grace), in the middle of an
-    iteration of several seconds (4096-frame batches), with checkpoints every 3 iterations."""
+def _two_sigints(
+    work: Path, extra: list[str], iterations: int, gap_s: float
+) -> tuple[str, int | None, Path]:
+    """Start a long run, wait for ``iterations`` logged iterations, send SIGINT twice
+    ``gap_s`` apart; ``(output, exit code, run_dir)``."""
     run_dir = work / "run"
-    slow = ["collector.frames_per_batch=4096", "checkpoint.every=3", "total_frames=4096000"]
-    cmd = [*_app("train"), *LONG, *extra, *slow, f"run_dir={run_dir}"]
-    child = _start(cmd, work)
+    child = _start([*_app("train"), *LONG, *extra, f"run_dir={run_dir}"], work)
     try:
-        _wait_for(lambda: _iterations_logged(run_dir) >= 4, timeout=TIMEOUT_S)
+        _wait_for(lambda: _iterations_logged(run_dir) >= iterations, timeout=TIMEOUT_S)
         os.killpg(child.pid, signal.SIGINT)
-        time.sleep(1.0)
+        time.sleep(gap_s)
         os.killpg(child.pid, signal.SIGINT)
         output = child.communicate(timeout=TIMEOUT_S)[0]
     finally:
         if child.poll() is None:
             os.killpg(child.pid, signal.SIGKILL)
             child.wait()
-    return _row(
-        "a second SIGINT 1 s after the first",
-        output,
-        child.returncode,
-        128 + signal.SIGINT,
-        "the run stopped at once",
-        run_dir,
-    )
+    return output, child.returncode, run_dir
+
+
+def second_signal(work: Path, extra: list[str]) -> Row:
+    """SIGINT, then a second SIGINT 1 s later (past the repeat grace), in the middle of an
+    iteration of several seconds (4096-frame batches), with checkpoints every 3 iterations."""
+    slow = ["collector.frames_per_batch=4096", "checkpoint.every=3", "total_frames=4096000"]
+    output, code, run_dir = _two_sigints(work, [*extra, *slow], iterations=4, gap_s=1.0)
+    expected = "the run stopped at once"
+    return _row("a second SIGINT 1 s after the first", output, code, SIGINT_EXIT, expected, run_dir)
 
 
 def double_sigint(work: Path, extra: list[str]) -> Row:
     """Two SIGINTs 50 ms apart (a key bounce, a signal delivered twice): one graceful stop."""
-    run_dir = work / "run"
-    child = _start([*_app("train"), *LONG, *extra, f"run_dir={run_dir}"], work)
-    try:
-        _wait_for(lambda: _iterations_logged(run_dir) >= 2)
-        os.killpg(child.pid, signal.SIGINT)
-        time.sleep(0.05)
-        os.killpg(child.pid, signal.SIGINT)
-        output = child.communicate(timeout=TIMEOUT_S)[0]
-    finally:
-        if child.poll() is None:
-            os.killpg(child.pid, signal.SIGKILL)
-            child.wait()
-    return _row(
-        "two SIGINTs 50 ms apart",
-        output,
-        child.returncode,
-        128 + signal.SIGINT,
-        "taken as the same stop",
-        run_dir,
-    )
+    output, code, run_dir = _two_sigints(work, extra, iterations=2, gap_s=0.05)
+    expected = "taken as the same stop"
+    return _row("two SIGINTs 50 ms apart", output, code, SIGINT_EXIT, expected, run_dir)
 
 
 def nan_observation(work: Path, extra: list[str]) -> Row:

@@ -58,3 +58,23 @@ def policy_and_critic_gradients(agent, out) -> list[torch.Tensor]:
     agent.zero_grad()
     sum(v for k, v in out.items() if k.startswith("loss_")).backward()
     return [p.grad.clone() for p in [*agent.policy.parameters(), *agent.critic.parameters()]]
+
+
+def acted_batch(agent, obs_dim: int, n: int, seed: int):
+    """``n`` steps the option ``agent`` sampled at random ``obs_dim``-d observations (random
+    ``prev_option``, about 20% episode starts), with random ``advantage``, ``value_target``,
+    ``option_advantage`` and ``master_advantage``: the input of one loss call."""
+    torch.manual_seed(seed)
+    td = TensorDict(
+        {
+            "observation": torch.randn(n, obs_dim),
+            "prev_option": torch.randint(0, agent.critic.n_options, (n,)),
+            "is_init": torch.rand(n, 1) < 0.2,
+        },
+        batch_size=[n],
+    )
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        agent.executor(td)
+    for key in ("advantage", "value_target", "option_advantage", "master_advantage"):
+        td[key] = torch.randn(n, 1)
+    return td.exclude("next")

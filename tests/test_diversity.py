@@ -3,9 +3,9 @@ diversity against an independent computation, the termination term by hand, off 
 
 import pytest
 import torch
+from option_batches import acted_batch
 from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from optionrl import OptionCriticLoss, PPOCLoss, build_option_agent
 from optionrl.objectives.diversity import option_diversity
@@ -62,21 +62,8 @@ def test_one_option_has_no_diversity():
     assert torch.equal(option_diversity(agent.policy, td), torch.zeros(3))
 
 
-def _batch(agent, n=40):
-    torch.manual_seed(3)
-    td = TensorDict(
-        {
-            "observation": torch.randn(n, 4),
-            "prev_option": torch.randint(0, 3, (n,)),
-            "is_init": torch.rand(n, 1) < 0.2,
-        },
-        batch_size=[n],
-    )
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        agent.executor(td)
-    for key in ("advantage", "value_target", "option_advantage"):
-        td[key] = torch.randn(n, 1)
-    return td.exclude("next")
+def _batch(agent):
+    return acted_batch(agent, obs_dim=4, n=40, seed=3)
 
 
 @pytest.mark.parametrize("loss_class", [PPOCLoss, OptionCriticLoss])

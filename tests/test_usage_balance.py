@@ -5,9 +5,8 @@ import math
 
 import pytest
 import torch
-from tensordict import TensorDict
+from option_batches import acted_batch
 from torchrl.data import Bounded
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from optionrl import DACLoss, MOCLoss, OptionCriticLoss, PPOCLoss, build_option_agent
 from optionrl.objectives.terms import usage_balance
@@ -27,23 +26,8 @@ def test_usage_balance_by_hand():
     assert usage_balance(probs.reshape(1, 2, 3)).item() == pytest.approx(expected, rel=1e-6)
 
 
-def _batch(agent, n=48, seed=0):
-    torch.manual_seed(seed)
-    td = TensorDict(
-        {
-            "observation": torch.randn(n, 5),
-            "prev_option": torch.randint(0, 3, (n,)),
-            "is_init": torch.rand(n, 1) < 0.2,
-        },
-        batch_size=[n],
-    )
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        agent.executor(td)
-    td["advantage"] = torch.randn(n, 1)
-    td["value_target"] = torch.randn(n, 1)
-    td["option_advantage"] = torch.randn(n, 1)
-    td["master_advantage"] = torch.randn(n, 1)
-    return td.exclude("next")
+def _batch(agent):
+    return acted_batch(agent, obs_dim=5, n=48, seed=0)
 
 
 @pytest.fixture
