@@ -23,12 +23,14 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from optionrl.modules.agent import PART_NAMES
+from optionrl.modules.behaviour import StageBehaviour
 
 log = logging.getLogger(__name__)
 
 
 class StageableAgent(Protocol):
-    """What a stage needs from the agent: part switches and the executor's behaviour overrides."""
+    """What a stage needs from the agent: part switches and an executor whose
+    ``stage_behaviour`` (a :class:`~optionrl.modules.behaviour.StageBehaviour`) it sets."""
 
     executor: Any
 
@@ -104,7 +106,9 @@ class Stage:
     ``fixed_option`` forces the executor to one option index (the policy over options is not
     sampled); ``fixed_option_feature`` names that option by its feature value instead (e.g. K_f =
     1.0) and is resolved against the option feature table with :meth:`StageSchedule.resolve`.
-    ``termination_enabled=False`` makes the executor treat beta as 0. Exit conditions are counted
+    ``termination_enabled=False`` makes the executor treat beta as 0. The two make the stage's
+    :attr:`behaviour`, the one object the executor, the estimators and the losses consult (the
+    rules are :class:`~optionrl.modules.behaviour.StageBehaviour`'s). Exit conditions are counted
     from the start of the stage; the stage ends when any of ``max_frames`` / ``max_episodes`` is
     reached, any metric of ``until`` (name -> value) is reported at or above its value, or all
     ``plateau`` metrics have plateaued. A stage without exit condition is final.
@@ -144,6 +148,17 @@ class Stage:
                 raise ValueError(
                     f"stage {self.name!r}: until.{metric} must be a number, got {value!r}"
                 )
+
+    @property
+    def behaviour(self) -> StageBehaviour:
+        """What the stage changes in the acting policy (``ValueError`` while the fixed option is
+        named by a feature value not yet resolved with :meth:`StageSchedule.resolve`)."""
+        if self.fixed_option_feature is not None:
+            raise ValueError(
+                f"stage {self.name!r} names its fixed option by feature value "
+                f"{self.fixed_option_feature}; resolve the schedule against the option table first"
+            )
+        return StageBehaviour(self.fixed_option, self.termination_enabled)
 
     @property
     def frozen(self) -> tuple[str, ...]:
@@ -241,13 +256,12 @@ class StageSchedule:
         self.stages = resolved
 
     def apply(self, agent: StageableAgent, index: int | None = None) -> None:
-        """Set trainable parts and executor overrides of the current stage (or of stage
-        ``index``) on ``agent``."""
+        """Set trainable parts and the executor's ``stage_behaviour`` of the current stage (or
+        of stage ``index``) on ``agent``."""
         stage = self.current if index is None else self.stages[index]
         for part in PART_NAMES:
             agent.set_trainable(part, part in stage.train)
-        agent.executor.fixed_option = stage.fixed_option
-        agent.executor.termination_enabled = stage.termination_enabled
+        agent.executor.stage_behaviour = stage.behaviour
 
     def update(self, frames: int, episodes: int, metrics: Mapping[str, float]) -> bool:
         """Report progress (total counters) and metrics; advance the stage if its exit is met.

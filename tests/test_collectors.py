@@ -20,6 +20,7 @@ from state_compare import assert_same, assert_same_runs
 from optionrl.apps.experiment import build_experiment
 from optionrl.apps.options import with_option_count
 from optionrl.apps.train import compose_config, run
+from optionrl.modules.behaviour import FREE
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.collectors import make_multi_collector, stop_signals_blocked, worker_seeds
 
@@ -96,8 +97,11 @@ def test_workers_follow_the_policy_stage_and_weights(tmp_path):
             ignored = int(status.split("SigIgn:")[1].split()[0], 16)
             assert ignored >> (signal.SIGINT - 1) & 1 and ignored >> (signal.SIGTERM - 1) & 1
         batches = iter(collector)
-        executor.fixed_option = 1  # a plain attribute: no weight carries it
+        executor.fixed_option = 1  # the stage behaviour: no weight carries it, it is sent as data
         assert (next(batches).get("option") == 1).all()
+        assert policy is executor  # (then the workers' executor is their policy)
+        sent = {"fixed_option": 1, "termination_enabled": True}
+        assert collector.map_fn("policy.stage_behaviour.to_dict") == [sent, sent]
         executor.fixed_option = None
         noise = torch.Generator().manual_seed(0)  # not the global RNG other tests leave behind
         with torch.no_grad():
@@ -108,6 +112,7 @@ def test_workers_follow_the_policy_stage_and_weights(tmp_path):
         assert (batch.get("option") == 0).any() and (batch.get("option") == 1).any()
         for weights in collector.map_fn("policy.state_dict"):  # this batch's, in each worker
             assert_same(dict(weights), dict(policy.state_dict()))
+        assert collector.map_fn("policy.stage_behaviour.to_dict") == [FREE.to_dict()] * 2
     finally:
         collector.shutdown()
         experiment.close()

@@ -18,7 +18,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.value import GAE
 
 from optionrl import make_option_transforms
-from optionrl.modules import PART_NAMES, build_option_agent
+from optionrl.modules import PART_NAMES, StageBehaviour, build_option_agent
 from optionrl.objectives.dac import DACGAE, DACLoss, acting_option_choice, master_policy
 
 # ---------------------------------------------------------------------------------------------
@@ -470,6 +470,35 @@ def test_stage_overrides_follow_the_behaviour(termination_enabled, fixed_option)
         "termination": termination_enabled and fixed_option is None,
         "option_policy": fixed_option is None,
     }
+
+
+@pytest.mark.parametrize(
+    ("termination_enabled", "fixed_option"), [(True, None), (False, None), (True, 1), (False, 1)]
+)
+def test_acting_option_choice_is_the_stage_behaviours(termination_enabled, fixed_option):
+    """acting_option_choice under a StageBehaviour: the termination head's beta and pi_Omega
+    with the stage's overrides (StageBehaviour.termination_prob and .option_probs), the same
+    as under an executor in that stage."""
+    _, agent, td, _ = _override_case(4, termination_enabled, fixed_option)
+    loss = DACLoss(agent)
+    is_init = td["is_init"].squeeze(-1)
+    prev = torch.where(is_init, 0, td["prev_option"])
+    stage = StageBehaviour(fixed_option, termination_enabled)
+    beta, probs = acting_option_choice(loss.values, td, prev, stage)
+    head_beta = loss.values.beta(td, prev)
+    head_probs = loss.values.option_dist(td, None).probs
+    assert torch.equal(beta, stage.termination_prob(prev, lambda: head_beta))
+    assert torch.equal(probs, stage.option_probs(lambda: head_probs, prev.shape, 3))
+    held = torch.ones_like(prev, dtype=torch.bool) if fixed_option is None else prev == fixed_option
+    if fixed_option is not None:
+        assert (probs[..., fixed_option] == 1).all() and probs.sum().item() == prev.numel()
+        assert (beta[~held] == 1).all()  # a forced switch
+    if not termination_enabled:
+        assert (beta[held] == 0).all()
+    else:
+        assert torch.equal(beta[held], head_beta[held])
+    by_executor = acting_option_choice(loss.values, td, prev, agent.executor)
+    assert torch.equal(by_executor[0], beta) and torch.equal(by_executor[1], probs)
 
 
 @pytest.mark.parametrize("termination_enabled", [True, False])

@@ -14,7 +14,7 @@ from torchrl.envs import ClipTransform, EnvBase, SerialEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from optionrl import make_option_transforms
-from optionrl.modules import OptionExecutor, PolicyOverOptions, build_option_agent
+from optionrl.modules import OptionExecutor, PolicyOverOptions, StageBehaviour, build_option_agent
 
 K = 4
 
@@ -175,6 +175,28 @@ def test_fixed_option_in_rollout():
     assert (batch["option"] == 2).all()
     assert (batch["option_log_prob"] == 0).all()
     assert (batch["termination_prob"] == 0).all()
+
+
+def test_a_stage_behaviour_set_mid_rollout_forces_switches_then_holds_the_option():
+    """A fixed stage that begins mid-episode: each env's first step under it terminates its
+    option for certain (beta = 1) unless it already held w*, and every later step holds w*."""
+    agent = _agent()
+    make = lambda: TransformedEnv(EpisodeIndexEnv(50), make_option_transforms(K))  # noqa: E731
+    env = SerialEnv(2, [make, make])
+    collector = Collector(env, agent.executor, frames_per_batch=20, total_frames=40)
+    batches = iter(collector)
+    free = next(batches)
+    agent.executor.stage_behaviour = StageBehaviour(fixed_option=3, termination_enabled=False)
+    batch = next(batches)  # the same episodes, continued
+    collector.shutdown()
+    assert (batch["option"] == 3).all() and (batch["option_log_prob"] == 0).all()
+    beta, prev = batch["termination_prob"], batch["prev_option"]
+    overridden = (prev != 3) & ~batch["is_init"].squeeze(-1)
+    assert overridden[:, 0].any() and not overridden[:, 1:].any()
+    assert torch.equal(prev[:, 0], free["option"][:, -1])  # (w_{t-1} from the free stage)
+    assert (beta[overridden] == 1).all() and batch["termination"][overridden].all()
+    assert (beta[~overridden] == 0).all() and not batch["termination"][~overridden].any()
+    assert agent.executor.fixed_option == 3 and agent.executor.termination_enabled is False
 
 
 def test_executor_needs_the_option_transforms():

@@ -15,7 +15,7 @@ from torchrl.envs import GymEnv, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from optionrl import make_option_transforms
-from optionrl.modules import build_option_agent
+from optionrl.modules import StageBehaviour, build_option_agent
 from optionrl.objectives import PPOCLoss
 from optionrl.objectives.moc import MOCEstimator, MOCLoss, mix_weights
 
@@ -442,6 +442,23 @@ def test_posterior_follows_the_behaviour_overrides():
     inside = ~td["is_init"].squeeze(-1)
     torch.testing.assert_close(posterior[inside], one_hot(td["prev_option"][inside], 3))
     assert (posterior[~inside] < 1).all()
+
+
+def test_estimator_given_a_stage_behaviour_matches_the_executor_in_that_stage():
+    """behaviour=StageBehaviour(...): the posteriors and multi-option targets of an estimator
+    over an executor in that stage, bit for bit (the rules are StageBehaviour's)."""
+    torch.manual_seed(7)
+    agent = build_option_agent(4, Bounded(-1, 1, shape=(2,)), 3, hidden=(8,))
+    td = _rollout(agent, 4, seed=7, fixed_option=2)
+    stage = StageBehaviour(fixed_option=2, termination_enabled=False)
+    given = MOCEstimator.from_agent(agent, gamma=0.9, lmbda=0.9, behaviour=stage)(td.clone())
+    agent.executor.stage_behaviour = stage
+    live = MOCEstimator.from_agent(agent, gamma=0.9, lmbda=0.9, behaviour=agent.executor)
+    read = live(td.clone())
+    agent.executor.stage_behaviour = StageBehaviour()
+    for key in MULTI_KEYS:
+        assert torch.equal(given[key], read[key]), key
+    torch.testing.assert_close(given["option_posterior"], one_hot(torch.full(td.shape, 2), 3))
 
 
 def test_a_fixed_option_overriding_another_takes_the_whole_posterior():

@@ -5,10 +5,11 @@ from types import SimpleNamespace
 import pytest
 import torch
 from torch import nn
+from torchrl.data import Bounded
 from torchrl.envs import TransformedEnv
 
 from optionrl import build_option_agent, make_option_transforms
-from optionrl.modules import PART_NAMES
+from optionrl.modules import PART_NAMES, StageBehaviour
 from optionrl.objectives import PPOCLoss
 from optionrl.stages import PlateauSpec, PlateauTracker, Stage, StageSchedule
 from optionrl_envs.four_rooms import FourRoomsEnv
@@ -47,7 +48,7 @@ class FakeAgent:
 
     def __init__(self) -> None:
         self.parts = nn.ModuleDict({p: nn.Linear(3, 1) for p in PART_NAMES})
-        self.executor = SimpleNamespace(fixed_option=None, termination_enabled=True)
+        self.executor = SimpleNamespace(stage_behaviour=StageBehaviour())
 
     def set_trainable(self, name: str, trainable: bool) -> None:
         self.parts[name].requires_grad_(trainable)
@@ -72,7 +73,8 @@ def test_frozen_parts_get_no_gradient():
     agent = FakeAgent()
     schedule = paper_like_schedule(max_frames=10)
     schedule.apply(agent)
-    assert agent.executor.fixed_option == 1 and agent.executor.termination_enabled is False
+    behaviour = agent.executor.stage_behaviour
+    assert behaviour.fixed_option == 1 and behaviour.termination_enabled is False
     loss = sum(m(torch.ones(2, 3)).sum() for m in agent.parts.values())
     loss.backward()
     for name, module in agent.parts.items():
@@ -80,7 +82,8 @@ def test_frozen_parts_get_no_gradient():
         assert has_grad == (name in ("intra_option_policy", "critic")), name
     schedule.update(frames=10, episodes=0, metrics={})
     schedule.apply(agent)
-    assert agent.executor.fixed_option is None and agent.executor.termination_enabled is True
+    behaviour = agent.executor.stage_behaviour
+    assert behaviour.fixed_option is None and behaviour.termination_enabled is True
     assert all(p.requires_grad for p in agent.parts.parameters())
 
 
@@ -167,6 +170,26 @@ def test_resolve_option_by_feature_value():
         bad.resolve([0.45, 1.0], n_options=2)
     with pytest.raises(ValueError, match="not a valid option index"):
         StageSchedule([Stage("s1", fixed_option=4)]).resolve(None, n_options=4)
+
+
+def test_a_stage_owns_its_behaviour_and_apply_hands_it_to_the_executor():
+    stage = Stage("s1", fixed_option=1, termination_enabled=False, max_frames=1)
+    assert stage.behaviour == StageBehaviour(fixed_option=1, termination_enabled=False)
+    assert Stage("s2").behaviour == StageBehaviour()
+    agent = build_option_agent(3, Bounded(-1.0, 1.0, shape=(1,)), 2, hidden=(8,))
+    schedule = StageSchedule([stage, Stage("s2")])
+    schedule.apply(agent)
+    assert agent.executor.stage_behaviour == stage.behaviour
+    assert agent.executor.fixed_option == 1 and agent.executor.termination_enabled is False
+    schedule.apply(agent, index=1)
+    assert agent.executor.stage_behaviour == StageBehaviour()
+    with pytest.raises(ValueError, match="not a valid option index"):  # checked on resolve
+        StageSchedule([Stage("s", fixed_option=2)]).resolve(None, n_options=2)
+    with pytest.raises(ValueError, match=r"fixed_option must be None or an int in \[0, 1\]"):
+        StageSchedule([Stage("s", fixed_option=2)]).apply(agent)  # and by the executor
+    unresolved = Stage("s", fixed_option_feature=1.0)
+    with pytest.raises(ValueError, match="resolve the schedule"):
+        unresolved.behaviour  # noqa: B018
 
 
 def test_bad_stage_configs():

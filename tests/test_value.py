@@ -9,7 +9,7 @@ from test_modules_tabular import one_hot, tabular_agent
 from torchrl.data import Bounded
 from torchrl.objectives.value import GAE
 
-from optionrl.modules import build_option_agent
+from optionrl.modules import StageBehaviour, build_option_agent
 from optionrl.objectives import OptionGAE
 
 S, K, A = 5, 3, 2
@@ -168,6 +168,30 @@ def test_option_gae_honours_the_behaviour_overrides(termination_enabled, fixed_o
         tables, rollout, 0.9, 0.7, "policy", behaviour_beta=beta, behaviour_option=fixed_option
     )
     np.testing.assert_allclose(td["advantage"].squeeze(-1), adv, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("fixed_option", [None, 2])
+@pytest.mark.parametrize("termination_enabled", [True, False])
+def test_option_gae_takes_a_stage_behaviour_or_reads_the_executors(
+    termination_enabled, fixed_option
+):
+    """behaviour=StageBehaviour(...) gives the targets of an executor in that stage, bit for
+    bit; an estimator built over the executor reads its stage at each call."""
+    rng = np.random.default_rng(4)
+    tables = tuple(rng.normal(size=shape) for shape in [(S, K, A), (S, K), (S, K), (S, K)])
+    agent = tabular_agent(*tables)
+    td = _as_tensordict(*_rollout(rng, batch=2, time=7))
+    stage = StageBehaviour(fixed_option, termination_enabled)
+    fixed = OptionGAE.from_agent(agent, gamma=0.9, lmbda=0.7, behaviour=stage)
+    assert fixed.stage_behaviour is stage
+    given = fixed(td.clone())
+    live = OptionGAE.from_agent(agent, gamma=0.9, lmbda=0.7, behaviour=agent.executor)
+    assert live.stage_behaviour == StageBehaviour()
+    agent.executor.stage_behaviour = stage  # after the estimator was built
+    assert live.stage_behaviour == stage
+    read = live(td.clone())
+    for key in ("advantage", "value_target", "option_advantage"):
+        assert torch.equal(given[key], read[key]), key
 
 
 class _RowCounter(torch.nn.Module):

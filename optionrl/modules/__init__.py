@@ -1,7 +1,9 @@
 """Option-critic modules: networks, intra-option policy, termination, policies over options,
-option-value critic, option executor, the agent factory and the parts' protocols."""
+option-value critic, option executor and its stage behaviour, the agent factory and the parts'
+protocols."""
 
 from optionrl.modules.agent import PART_NAMES, OptionAgent, build_option_agent, freeze
+from optionrl.modules.behaviour import StageBehaviour, stage_behaviour_of
 from optionrl.modules.critic import OptionValueCritic
 from optionrl.modules.executor import OptionExecutor
 from optionrl.modules.feature import OptionFeature
@@ -46,11 +48,13 @@ __all__ = [
     "OptionPolicyPart",
     "OptionValueCritic",
     "PolicyOverOptions",
+    "StageBehaviour",
     "TerminationHead",
     "TerminationPart",
     "build_option_agent",
     "check_option_index",
     "check_part",
     "freeze",
+    "stage_behaviour_of",
     "with_interest",
 ]

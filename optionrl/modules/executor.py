@@ -7,10 +7,12 @@ For every environment in the batch at step t (Bacon et al. 2017, Alg. 1; paper S
     w_t    ~ pi_Omega(. | s_t) where is_init or b_t, else w_t = w_{t-1}
     a_t    ~ pi(. | s_t, w_t)
 
-A stage's fixed option w* replaces pi_Omega by a point mass on w*; where it takes over from an
-option w_{t-1} != w* still executing (a fixed stage that starts mid-episode) the behaviour
-switches for certain: beta_t = 1, b_t = True (:func:`behaviour_termination`), so that the stored
-(beta_t, w_t) is a choice the behaviour could make.
+A stage's overrides (``stage_behaviour``, a :class:`~optionrl.modules.behaviour.StageBehaviour`)
+change beta_t and the choice of w_t by the rules of :mod:`optionrl.modules.behaviour`: a fixed
+option w* replaces pi_Omega by a point mass on w*; where it takes over from an option
+w_{t-1} != w* still executing (a fixed stage that starts mid-episode) the behaviour switches for
+certain: beta_t = 1, b_t = True, so that the stored (beta_t, w_t) is a choice the behaviour could
+make.
 
 It writes ``option``, ``termination``, ``termination_prob``, ``option_log_prob``
 (log pi_Omega(w_t | s_t)), ``option_values`` Q_Omega(s_t, .) (when ``write_option_values``;
@@ -24,13 +26,14 @@ default outside collectors): b_t = [beta_t > 0.5], w_t = argmax pi_Omega, a_t = 
 
 from __future__ import annotations
 
-from numbers import Integral
+from dataclasses import replace
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import InteractionType, TensorDictModuleBase, interaction_type
 
 from optionrl import keys
+from optionrl.modules.behaviour import FREE, StageBehaviour
 from optionrl.modules.networks import check_option_index
 from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy
 from optionrl.modules.protocols import (
@@ -58,33 +61,20 @@ def sample_categorical(logits: torch.Tensor) -> torch.Tensor:
     return (logits - torch.rand_like(logits).log_().neg_().log_()).argmax(-1)
 
 
-def behaviour_termination(
-    beta: torch.Tensor, option: torch.Tensor, fixed_option: int | None
-) -> torch.Tensor:
-    """The acting policy's termination probability of ``option`` given beta(s, option): 1 where
-    a fixed option w* != option overrides it (a forced switch), else ``beta``.
-
-    Examples:
-        >>> import torch
-        >>> beta = torch.tensor([0.0, 0.25, 0.5])
-        >>> behaviour_termination(beta, torch.tensor([1, 0, 1]), fixed_option=1).tolist()
-        [0.0, 1.0, 0.5]
-        >>> behaviour_termination(beta, torch.tensor([1, 0, 1]), fixed_option=None).tolist()
-        [0.0, 0.25, 0.5]
-    """
-    if fixed_option is None:
-        return beta
-    return torch.where(option == fixed_option, beta, torch.ones_like(beta))
-
-
 class OptionExecutor(TensorDictModuleBase):
     """Acting policy over options; see the module docstring for the per-step equations.
 
     Attributes:
-        fixed_option: if not None, w_t is always this option (pi_Omega is not sampled and
-            ``option_log_prob`` is 0, since the behaviour choice is deterministic); where it
-            overrides another option still executing, beta_t = 1 and b_t = True.
-        termination_enabled: if False, beta is treated as 0: the option never terminates.
+        stage_behaviour: the stage's overrides, a
+            :class:`~optionrl.modules.behaviour.StageBehaviour` (default: none); set it to
+            change stage. The estimators and losses built from this executor read it at each
+            call, and multi-process collectors send it to their workers as data.
+        fixed_option: ``stage_behaviour.fixed_option`` (read/write): if not None, w_t is always
+            this option (pi_Omega is not sampled and ``option_log_prob`` is 0, since the
+            behaviour choice is deterministic); where it overrides another option still
+            executing, beta_t = 1 and b_t = True.
+        termination_enabled: ``stage_behaviour.termination_enabled`` (read/write): if False,
+            beta is treated as 0: the option never terminates.
 
     ``write_option_values`` (default: only if ``option_policy`` is epsilon-greedy) runs the
     critic on every step to write ``option_values``; a softmax pi_Omega does not need them, and
@@ -181,8 +171,7 @@ class OptionExecutor(TensorDictModuleBase):
         self.option_log_prob_key = option_log_prob_key
         self.option_values_key = option_values_key
         self.write_option_values = bool(write_option_values)
-        self._fixed_option: int | None = None
-        self.termination_enabled = True
+        self._stage_behaviour = FREE
         obs_keys = [*termination.observation_keys, *option_policy.observation_keys]
         obs_keys += [k for k in policy.in_keys if k != option_key]
         if self.write_option_values:
@@ -199,17 +188,35 @@ class OptionExecutor(TensorDictModuleBase):
         ]
 
     @property
+    def stage_behaviour(self) -> StageBehaviour:
+        return self._stage_behaviour
+
+    @stage_behaviour.setter
+    def stage_behaviour(self, value: StageBehaviour) -> None:
+        if not isinstance(value, StageBehaviour):
+            raise TypeError(f"stage_behaviour must be a StageBehaviour, got {value!r}")
+        self._stage_behaviour = value.checked(self.n_options)
+
+    @property
     def fixed_option(self) -> int | None:
-        return self._fixed_option
+        return self._stage_behaviour.fixed_option
 
     @fixed_option.setter
     def fixed_option(self, value: int | None) -> None:
-        valid = isinstance(value, Integral) and not isinstance(value, bool)
-        if value is not None and not (valid and 0 <= value < self.n_options):
+        try:
+            self.stage_behaviour = replace(self._stage_behaviour, fixed_option=value)
+        except ValueError:
             raise ValueError(
                 f"fixed_option must be None or an int in [0, {self.n_options - 1}], got {value!r}"
-            )
-        self._fixed_option = None if value is None else int(value)
+            ) from None
+
+    @property
+    def termination_enabled(self) -> bool:
+        return self._stage_behaviour.termination_enabled
+
+    @termination_enabled.setter
+    def termination_enabled(self, value: bool) -> None:
+        self.stage_behaviour = replace(self._stage_behaviour, termination_enabled=bool(value))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         prev = tensordict.get(self.prev_option_key, None)
@@ -229,28 +236,25 @@ class OptionExecutor(TensorDictModuleBase):
             q = self.critic.values([tensordict.get(k) for k in self.critic.observation_keys])
             tensordict.set(self.option_values_key, q)
 
+        stage = self._stage_behaviour
         obs = [tensordict.get(k) for k in self.termination.observation_keys]
-        if self.termination_enabled:
-            beta = self.termination.prob(obs, prev)
-        else:
-            beta = torch.zeros(prev.shape, dtype=torch.get_default_dtype(), device=prev.device)
-        if self._fixed_option is not None:  # (an episode start keeps its beta: b_0 = False)
-            forced = behaviour_termination(beta, prev, self._fixed_option)
-            beta = torch.where(is_init, beta, forced)
+        # (an episode start keeps its beta: b_0 = False, no option is overridden there)
+        beta = stage.termination_prob(
+            prev, lambda: self.termination.prob(obs, prev), episode_start=is_init
+        )
         b = (beta > 0.5) if deterministic else torch.bernoulli(beta)
         terminate = b > is_init  # b_t, False where is_init
 
-        if self._fixed_option is not None:
-            option = torch.full_like(prev, self._fixed_option)
-            option_log_prob = torch.zeros_like(beta)
-        else:
+        def draw() -> tuple[torch.Tensor, torch.Tensor]:
             option_obs = [tensordict.get(k) for k in self.option_policy.observation_keys]
             dist = self.option_policy.dist(option_obs, q)
             log_probs = dist.logits  # log pi_Omega(. | s_t), normalised by Categorical
             drawn = dist.mode if deterministic else sample_categorical(log_probs)
             option = torch.where(is_init | terminate, drawn, prev)
             # = dist.log_prob(option), without its broadcasting
-            option_log_prob = log_probs.gather(-1, option.unsqueeze(-1)).squeeze(-1)
+            return option, log_probs.gather(-1, option.unsqueeze(-1)).squeeze(-1)
+
+        option, option_log_prob = stage.choose_option(prev, draw, beta.dtype)
 
         tensordict.set(self.termination_prob_key, beta)
         tensordict.set(self.termination_key, terminate)

@@ -50,13 +50,14 @@ pi^H_old is rebuilt from what the :class:`~optionrl.modules.OptionExecutor` stor
 the behaviour's own probability, as PPO uses the stored ``action_log_prob`` (and DeepRL stores
 pi^H at collection), so the ratio is right even if the learner's weights moved since collection.
 
-Stage overrides of the acting executor (``behaviour``, as in OptionGAE): with
-``termination_enabled=False`` beta = 0 (the executor stores ``termination_prob`` = 0), with
-``fixed_option`` pi_Omega is a point mass on it (the executor stores ``option_log_prob`` = 0), and
-where it overrides an option w_{t-1} != fixed still executing (a fixed stage that begins
-mid-episode) beta = 1 (stored as such). V^H, U and the loss's pi^H use the same rule, so the
-master term trains the policy that acted: beta gets no gradient while termination is disabled,
-and with a fixed option pi^H(w_t) = 1 gives no master gradient at all.
+Stage overrides of the acting executor (``behaviour``, as in OptionGAE; the rules are
+:class:`~optionrl.modules.behaviour.StageBehaviour`'s): with termination disabled beta = 0 (the
+executor stores ``termination_prob`` = 0), with a fixed option pi_Omega is a point mass on it (the
+executor stores ``option_log_prob`` = 0), and where it overrides an option w_{t-1} != fixed still
+executing (a fixed stage that begins mid-episode) beta = 1 (stored as such). V^H, U and the loss's
+pi^H use the same rules (:func:`acting_option_choice`), so the master term trains the policy that
+acted: beta gets no gradient while termination is disabled, and with a fixed option
+pi^H(w_t) = 1 gives no master gradient at all.
 
 With one option pi^H = 1, V^H = Q and A^H = A^L: the master terms are constants with zero
 gradient (``loss_master`` = -mean_t A^H_t) and the others are TorchRL's ``ClipPPOLoss``.
@@ -85,7 +86,7 @@ from torch.nn.functional import one_hot
 
 from optionrl import keys
 from optionrl.modules.agent import OptionAgent
-from optionrl.modules.executor import OptionExecutor
+from optionrl.modules.behaviour import stage_behaviour_of
 from optionrl.modules.option_policy import PolicyOverOptions
 from optionrl.modules.protocols import (
     CriticPart,
@@ -95,6 +96,7 @@ from optionrl.modules.protocols import (
 from optionrl.objectives import terms
 from optionrl.objectives.base import OptionLossBase
 from optionrl.objectives.value import (
+    Behaviour,
     OptionGAE,
     OptionValueTerms,
     StateValueMode,
@@ -132,15 +134,15 @@ def acting_option_choice(
     values: OptionValueTerms,
     tensordict: TensorDictBase,
     prev_option: torch.Tensor,
-    behaviour: OptionExecutor | None,
+    behaviour: Behaviour,
     option_values: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(beta(s, w_{t-1}) [*B], pi_Omega(. | s) [*B, K]) of the policy that acts.
-
-    beta = 0 where the behaviour has termination disabled and pi_Omega = 1[w = fixed] where it
-    has a fixed option, with beta = 1 where that option overrides w_{t-1} != fixed (the
-    executor's overrides, as in :class:`OptionGAE`). ``option_values``
-    Q(s, .) is passed to the policy over options (an epsilon-greedy one needs it).
+    """(beta(s, w_{t-1}) [*B], pi_Omega(. | s) [*B, K]) of the policy that acts: the networks'
+    under ``behaviour``'s stage overrides
+    (:meth:`~optionrl.modules.behaviour.StageBehaviour.termination_prob` and
+    :meth:`~optionrl.modules.behaviour.StageBehaviour.option_probs`, as in :class:`OptionGAE`).
+    ``option_values`` Q(s, .) is passed to the policy over options (an epsilon-greedy one needs
+    it).
 
     Examples:
         >>> import torch
@@ -158,12 +160,14 @@ def acting_option_choice(
         >>> beta.tolist(), probs[0].tolist()
         ([0.0, 0.0, 1.0, 1.0], [0.0, 1.0])
     """
-    if behaviour is not None and behaviour.fixed_option is not None:
-        fixed = torch.full_like(prev_option, behaviour.fixed_option)
-        probs = one_hot(fixed, values.option_policy.n_options).to(torch.get_default_dtype())
-    else:
-        probs = values.option_dist(tensordict, option_values).probs
-    return behaviour_beta(values, tensordict, prev_option, behaviour), probs
+    stage = stage_behaviour_of(behaviour)
+    probs = stage.option_probs(
+        lambda: values.option_dist(tensordict, option_values).probs,
+        prev_option.shape,
+        values.option_policy.n_options,
+        device=prev_option.device,
+    )
+    return behaviour_beta(values, tensordict, prev_option, stage), probs
 
 
 class DACGAE(OptionGAE):

@@ -61,8 +61,9 @@ loss's ``value_estimator``) therefore evaluates the intra-option policy on all K
 the whole batch before the epochs, and stores ``multi_action_log_prob`` [*B, K]; its w_t column
 is the stored ``action_log_prob`` itself, so the sampled option's ratio is PPOC's exactly. The
 posteriors (P_t, P_{t-1}) and targets are computed in the same pass, under the behaviour
-(``agent.executor``'s ``fixed_option`` / ``termination_enabled`` overrides are honoured, as in
-OptionGAE), and stay fixed during the epochs like the advantages.
+(``agent.executor``'s ``stage_behaviour`` overrides are honoured, as in OptionGAE: the rules
+of :class:`~optionrl.modules.behaviour.StageBehaviour`), and stay fixed during the epochs like
+the advantages.
 
 Choices checked against the authors' code (github mklissa/MOC). Their PPO code
 (``continuous_control/baselines/ppoc_int/pposgd_simple.py``, ``traj_segment_generator`` and the
@@ -97,7 +98,6 @@ from torchrl.objectives.utils import distance_loss
 
 from optionrl import keys
 from optionrl.modules.agent import OptionAgent
-from optionrl.modules.executor import OptionExecutor
 from optionrl.modules.protocols import (
     IntraOptionPart,
     check_part,
@@ -106,6 +106,7 @@ from optionrl.objectives import terms
 from optionrl.objectives.base import OptionLossBase
 from optionrl.objectives.ppoc import PPOCLoss
 from optionrl.objectives.value import (
+    Behaviour,
     OptionGAE,
     StateValueMode,
     continuation_value,
@@ -243,7 +244,7 @@ class MOCEstimator(OptionGAE):
         gamma: float,
         lmbda: float,
         state_value: StateValueMode = "policy",
-        behaviour: OptionExecutor | None = None,
+        behaviour: Behaviour = None,
     ) -> MOCEstimator:
         """The estimator over all of ``agent``'s parts."""
         return cls(
@@ -258,11 +259,15 @@ class MOCEstimator(OptionGAE):
         )
 
     def _behaviour_option_probs(self, tensordict: TensorDictBase, q: torch.Tensor) -> torch.Tensor:
-        """pi_Omega(. | s), or the point mass on the behaviour's fixed option."""
-        if self.behaviour is not None and self.behaviour.fixed_option is not None:
-            fixed = torch.full(q.shape[:-1], self.behaviour.fixed_option, device=q.device)
-            return torch.nn.functional.one_hot(fixed, q.shape[-1]).to(q.dtype)
-        return self.terms.option_dist(tensordict, q).probs
+        """pi_Omega(. | s) of the behaviour
+        (:meth:`~optionrl.modules.behaviour.StageBehaviour.option_probs`)."""
+        return self.stage_behaviour.option_probs(
+            lambda: self.terms.option_dist(tensordict, q).probs,
+            q.shape[:-1],
+            q.shape[-1],
+            device=q.device,
+            dtype=q.dtype,
+        )
 
     def _multi_log_prob(self, tensordict: TensorDictBase, option: torch.Tensor) -> torch.Tensor:
         """log pi(a_t | s_t, w) for every w; column w_t = the stored behaviour log-probability."""

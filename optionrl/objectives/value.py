@@ -16,11 +16,14 @@ at each termination inside the return, Harb et al. 2018's deliberation cost in i
 the switches in; the margin xi of the termination loss is its counterpart in the termination
 gradient.
 
-Stage overrides of the behaviour (``behaviour`` = the acting :class:`OptionExecutor`): with
-``termination_enabled=False`` the behaviour never terminates, so beta(s', w) = 0 and U = Q; with
-``fixed_option`` pi_Omega is a point mass, so V(s') = Q(s', fixed), and an option w != fixed is
-overridden at once: beta(s', w) = 1, U(s', w) = Q(s', fixed). The targets then evaluate the
-policy that actually acted (paper Sec. VI-A stage 1: K_f fixed, beta = 0).
+Stage overrides of the behaviour (``behaviour`` = the acting :class:`OptionExecutor`, whose
+``stage_behaviour`` is read at each call, or a
+:class:`~optionrl.modules.behaviour.StageBehaviour`): U is formed with the behaviour's beta^b and
+V^b (:mod:`optionrl.modules.behaviour`, where the rules live). With termination disabled the
+behaviour never terminates, so beta(s', w) = 0 and U = Q; with a fixed option pi_Omega is a point
+mass, so V(s') = Q(s', fixed), and an option w != fixed is overridden at once: beta(s', w) = 1,
+U(s', w) = Q(s', fixed). The targets then evaluate the policy that actually acted (paper
+Sec. VI-A stage 1: K_f fixed, beta = 0).
 
 A truncated (done, not terminated) step still bootstraps from U(s_{t+1}, w_t), where s_{t+1}
 is the ``("next", obs)`` entry. The recursion is TorchRL's GAE recursion with
@@ -49,7 +52,8 @@ from torch import nn
 
 from optionrl import keys
 from optionrl.modules.agent import OptionAgent
-from optionrl.modules.executor import OptionExecutor, behaviour_termination
+from optionrl.modules.behaviour import StageBehaviour, stage_behaviour_of
+from optionrl.modules.executor import OptionExecutor
 from optionrl.modules.protocols import CriticPart, OptionPolicyPart, TerminationPart, check_part
 
 StateValueMode = Literal["policy", "max"]
@@ -235,22 +239,22 @@ class OptionValueTerms(nn.Module):
         return state_value(q, probs.detach(), mode)
 
 
+#: What an estimator or loss takes as ``behaviour``: the acting executor (its current
+#: ``stage_behaviour``), a :class:`~optionrl.modules.behaviour.StageBehaviour`, or ``None`` (none).
+Behaviour = OptionExecutor | StageBehaviour | None
+
+
 def behaviour_beta(
     terms: OptionValueTerms,
     tensordict: TensorDictBase,
     option: torch.Tensor,
-    behaviour: OptionExecutor | None,
+    behaviour: Behaviour,
 ) -> torch.Tensor:
-    """beta(s, w) of the acting policy: the termination head's, 0 where ``behaviour`` has
-    termination disabled, 1 where its fixed option overrides w
-    (:func:`~optionrl.modules.executor.behaviour_termination`)."""
-    if behaviour is None:
-        return terms.beta(tensordict, option)
-    if not behaviour.termination_enabled:
-        beta = torch.zeros(option.shape, dtype=torch.get_default_dtype(), device=option.device)
-    else:
-        beta = terms.beta(tensordict, option)
-    return behaviour_termination(beta, option, behaviour.fixed_option)
+    """beta(s, w) of the acting policy: the termination head's beta(s, w) under ``behaviour``'s
+    stage overrides (:meth:`~optionrl.modules.behaviour.StageBehaviour.termination_prob`)."""
+    return stage_behaviour_of(behaviour).termination_prob(
+        option, lambda: terms.beta(tensordict, option)
+    )
 
 
 class OptionGAE(nn.Module):
@@ -265,8 +269,8 @@ class OptionGAE(nn.Module):
         lmbda: GAE lambda (1.0 gives Monte-Carlo returns bootstrapped at the rollout end).
         critic, termination, option_policy: the agent's networks (evaluated without gradient).
         state_value: how V(s) is formed, ``"policy"`` (PPOC) or ``"max"`` (option-critic).
-        behaviour: the acting executor; its ``termination_enabled`` / ``fixed_option``
-            overrides are honoured in U(s', w) (see the module docstring).
+        behaviour: the acting executor (or a ``StageBehaviour``); its stage overrides are
+            honoured in U(s', w) (see the module docstring).
         value_terms: an :class:`OptionValueTerms` to share (a loss passes its own) instead of
             ``critic``, ``termination`` and ``option_policy``.
         deliberation_cost: c >= 0 charged at each termination inside the return (default 0:
@@ -311,7 +315,7 @@ class OptionGAE(nn.Module):
         termination: TerminationPart | None = None,
         option_policy: OptionPolicyPart | None = None,
         state_value: StateValueMode = "policy",
-        behaviour: OptionExecutor | None = None,
+        behaviour: Behaviour = None,
         value_terms: OptionValueTerms | None = None,
         deliberation_cost: float = 0.0,
     ):
@@ -353,7 +357,7 @@ class OptionGAE(nn.Module):
         gamma: float,
         lmbda: float,
         state_value: StateValueMode = "policy",
-        behaviour: OptionExecutor | None = None,
+        behaviour: Behaviour = None,
     ) -> OptionGAE:
         """The estimator over ``agent``'s critic, termination head and policy over options."""
         return cls(
@@ -379,13 +383,19 @@ class OptionGAE(nn.Module):
         """beta(s, w) of the behaviour (:func:`behaviour_beta`)."""
         return behaviour_beta(self.terms, tensordict, option, self.behaviour)
 
+    @property
+    def stage_behaviour(self) -> StageBehaviour:
+        """The behaviour's current stage overrides (none without a behaviour)."""
+        return stage_behaviour_of(self.behaviour)
+
     def _behaviour_state_value(
         self, tensordict: TensorDictBase, q: torch.Tensor, probs: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """V(s), or Q(s, fixed) where the behaviour has a fixed option."""
-        if self.behaviour is not None and self.behaviour.fixed_option is not None:
-            return q[..., self.behaviour.fixed_option]
-        return self.terms.v_value(tensordict, q, self.state_value, probs)
+        """V(s) of the behaviour (:meth:`~optionrl.modules.behaviour.StageBehaviour.state_value`:
+        Q(s, fixed) where it has a fixed option)."""
+        return self.stage_behaviour.state_value(
+            q, lambda: self.terms.v_value(tensordict, q, self.state_value, probs)
+        )
 
     def _values(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, ...]:
         """Q(s_t, .), Q(s_{t+1}, .), V(s_t) and the behaviour's V(s_{t+1}), each network

@@ -17,8 +17,9 @@ workers are idle (:class:`WorkerHooks`, shared by ``multi`` and ``ray``):
 - task state (:mod:`optionrl.train.task_hooks`) and RNG states, for checkpoints and resume;
 - ``metrics()`` hook values, logged as their mean over all workers' hook owners (as for a
   ``SerialEnv``'s sub-envs);
-- plain Python attributes of the policy's modules that changed since the last batch (a stage's
-  ``fixed_option`` or ``termination_enabled``); weights go through TorchRL's
+- the stage's overrides of the acting policy, as data: each executor's ``stage_behaviour``
+  (:class:`~optionrl.modules.behaviour.StageBehaviour`, its ``to_dict()``), sent before a batch
+  whenever it changed (:func:`stage_behaviours`); weights go through TorchRL's
   ``SharedMemWeightSyncScheme(atomic=True)`` before every batch.
 
 Each worker's env seed (and the seed of its global torch / numpy / ``random`` generators, which
@@ -58,6 +59,8 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import EnvBase
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
+from optionrl.modules.behaviour import StageBehaviour
+from optionrl.modules.executor import OptionExecutor
 from optionrl.train.checkpoint import rng_state, set_rng_state
 from optionrl.train.env_checks import NonFiniteObservation
 from optionrl.train.signals import STOP_SIGNALS
@@ -72,8 +75,6 @@ log = logging.getLogger(__name__)
 BACKENDS = ("single", "multi", "ray")
 #: The backends whose envs step in :class:`WorkerCollector` workers (:class:`WorkerHooks`).
 WORKER_BACKENDS = ("multi", "ray")
-#: Attribute values :func:`plain_attributes` mirrors into the workers' policies.
-PLAIN_TYPES = (bool, int, float, str, type(None))
 #: Seconds an IPC error waits for the worker process behind it to be seen dead (a closed pipe
 #: can be noticed before the process has been reaped).
 WORKER_DEATH_PATIENCE_S = 2.0
@@ -168,12 +169,14 @@ class WorkerEnv:
         return self.make_env(self.num_envs, self.seed)
 
 
-def plain_attributes(module: nn.Module) -> dict[str, dict[str, Any]]:
-    """``{module path: {attribute: value}}`` of every plain (bool/int/float/str/None) instance
-    attribute of ``module`` and its submodules: the policy state that weights do not carry."""
+def stage_behaviours(policy: nn.Module) -> dict[str, dict[str, Any]]:
+    """``{module path: stage_behaviour.to_dict()}`` of every module of ``policy`` that acts
+    under a stage's overrides (each :class:`~optionrl.modules.OptionExecutor`): the policy state
+    that weights do not carry, as plain data."""
     return {
-        path: {k: v for k, v in vars(sub).items() if type(v) in PLAIN_TYPES}
-        for path, sub in module.named_modules()
+        path: sub.stage_behaviour.to_dict()
+        for path, sub in policy.named_modules()
+        if isinstance(sub, OptionExecutor)
     }
 
 
@@ -208,28 +211,28 @@ class WorkerCollector(Collector):
     def hook_metrics(self) -> dict[str, list[float]]:
         return hook_metrics(self.env)
 
-    def set_policy_attributes(self, changes: Mapping[str, Mapping[str, Any]]) -> None:
+    def set_stage_behaviours(self, behaviours: Mapping[str, Mapping[str, Any]]) -> None:
+        """Put the policy's executors in the stage :func:`stage_behaviours` describes."""
         modules = dict(self.policy.named_modules())
-        missing = sorted(set(changes) - set(modules))
+        missing = sorted(set(behaviours) - set(modules))
         if missing:
             raise RuntimeError(
                 f"the worker's policy has no modules {missing} of the main process's policy"
             )
-        for path, attributes in changes.items():
-            for name, value in attributes.items():
-                setattr(modules[path], name, value)
+        for path, data in behaviours.items():
+            modules[path].stage_behaviour = StageBehaviour.from_dict(data)
 
 
 # ---------------------------------------------------------------------------- in the main process
 class WorkerHooks:
     """The trainer's calls into the :class:`WorkerCollector` workers of a multi-worker collector
-    (mixed in before TorchRL's collector class, whose ``map_fn`` reaches the workers): plain
-    policy attributes pushed after every weight update, and the workers' task state, RNG states
-    and metrics on request (between batches)."""
+    (mixed in before TorchRL's collector class, whose ``map_fn`` reaches the workers): the
+    policy's stage behaviour pushed as data after a weight update when it changed, and the
+    workers' task state, RNG states and metrics on request (between batches)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self._main_policy = kwargs["policy"]
-        self._attributes = plain_attributes(self._main_policy)  # as the workers receive it
+        self._behaviours = stage_behaviours(self._main_policy)  # as the workers receive it
         self._final_state: list[dict[str, Any]] | None = None
         super().__init__(*args, **kwargs)
 
@@ -242,16 +245,10 @@ class WorkerHooks:
         super().update_policy_weights_(*args, **kwargs)
         if self.workers_closed:
             return
-        current = plain_attributes(self._main_policy)
-        changes = {}
-        for path, attributes in current.items():
-            before = self._attributes.get(path, {})
-            changed = {k: v for k, v in attributes.items() if k not in before or before[k] != v}
-            if changed:
-                changes[path] = changed
-        if changes:
-            self.map_fn("set_policy_attributes", [(changes,)] * self.num_workers)
-        self._attributes = current
+        current = stage_behaviours(self._main_policy)
+        if current != self._behaviours:
+            self.map_fn("set_stage_behaviours", [(current,)] * self.num_workers)
+            self._behaviours = current
 
     def worker_states(self) -> list[dict[str, Any]]:
         """Each worker's task state and RNG states (after shutdown: those at shutdown)."""
@@ -290,7 +287,7 @@ class WorkerHooks:
 
 class MultiProcessCollector(WorkerHooks, MultiSyncCollector):
     """``MultiSyncCollector`` of :class:`WorkerCollector` workers for the trainer: batches in the
-    single-process layout, weights and plain policy attributes pushed before every batch, and
+    single-process layout, weights (and a changed stage behaviour) pushed before every batch, and
     the workers' task state, RNG states and metrics on request (:class:`WorkerHooks`).
 
     A worker that dies raises :class:`CollectorWorkerDied` from the batch loop and every call

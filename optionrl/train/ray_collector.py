@@ -5,8 +5,8 @@
 stepping ``make_env(env.num_envs / workers, its seed)`` (the same :class:`WorkerEnv` factories
 and :func:`worker_seeds` as ``multi``). The collection is synchronous, as with ``multi``: before
 every batch the main process pushes the weights it just learned (TorchRL's
-``RayWeightSyncScheme``: a Gloo process group of the learner and the workers) and the plain
-policy attributes that changed (:class:`WorkerHooks`), then every worker collects
+``RayWeightSyncScheme``: a Gloo process group of the learner and the workers) and, when it
+changed, the policy's stage behaviour as data (:class:`WorkerHooks`), then every worker collects
 ``frames_per_batch / workers`` frames of whole steps and the main process waits for all of them.
 The batch has the single-process layout ``[env.num_envs, T]``: worker ``i``'s envs are rows
 ``i * n/workers`` to ``(i + 1) * n/workers - 1``. For a fixed seed and worker count a run
@@ -133,7 +133,7 @@ class RayWorkerCollector(WorkerCollector):
 
 class RayWorkersCollector(WorkerHooks, RayCollector):
     """TorchRL's ``RayCollector`` (synchronous) of :class:`WorkerCollector` actors for the
-    trainer: batches in the single-process layout, weights and plain policy attributes pushed
+    trainer: batches in the single-process layout, weights (and a changed stage behaviour) pushed
     before every batch, the workers' task state, RNG states and metrics between batches
     (:class:`WorkerHooks`).
 
