@@ -314,3 +314,9 @@ def test_optionrl_eval_cli_refuses_with_one_message_and_exit_1(tiny_checkpoint, 
     assert "Traceback" not in result.stderr
     assert "env.transforms.0._target_: 'pathlib.Path.touch'" in result.stderr
     _untouched(side_effect, tmp_path)
+
+
+def test_a_target_that_is_not_a_name_is_refused_not_crashed_on():
+    for target in (["pathlib.Path.touch"], {"a": 1}, 3, None):
+        with pytest.raises(UntrustedConfigError, match="is not a trusted callable"):
+            check_trusted_config({"env": {"factory": {"_target_": target}}}, "x.pt")

@@ -110,9 +110,10 @@ def _problems(node: Any, trusted: frozenset[str], path: str = "") -> Iterator[st
         return
     if isinstance(node, Mapping):
         target = node.get("_target_")
-        if "_target_" in node and target not in trusted:
+        named = isinstance(target, str)
+        if "_target_" in node and not (named and target in trusted):
             yield f"{path + '.' if path else ''}_target_: {target!r} is not a trusted callable"
-        if target in GYMNASIUM_ID_TARGETS and ":" in str(node.get("env_name", "")):
+        if named and target in GYMNASIUM_ID_TARGETS and ":" in str(node.get("env_name", "")):
             yield (
                 f"{path + '.' if path else ''}env_name: {node['env_name']!r} names a module for "
                 "Gymnasium to import"
