@@ -15,7 +15,7 @@ if ! .venv/bin/python -c "import torch" 2>/dev/null; then
         || .venv/bin/python -m pip install -q "torch==2.13.0" \
             --index-url https://download.pytorch.org/whl/cpu
 fi
-.venv/bin/python -m pip install -q -e ".[dev,loggers,examples,mujoco,distributed]"
+.venv/bin/python -m pip install -q -e ".[dev,loggers,examples,mujoco,distributed,docs]"
 # Hydra's Ray launcher (hydra/launcher=ray) without its cloudpickle<3 pin, which joblib 1.6 of
 # the dev extra contradicts; its local launcher does not import cloudpickle (docs/scaling.md).
 .venv/bin/python -m pip install -q --no-deps "hydra-ray-launcher==1.2.2"

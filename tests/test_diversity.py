@@ -103,3 +103,11 @@ def test_the_advantage_objective_is_todays_loss_exactly():
         assert torch.equal(default[key], explicit[key]), key
     with pytest.raises(ValueError, match="termination_objective must be one of"):
         PPOCLoss(agent, termination_objective="novelty")
+
+
+def test_moc_refuses_the_diversity_objective():
+    from optionrl import MOCLoss
+
+    agent = build_option_agent(4, Categorical(5), 3, hidden=(8,))
+    with pytest.raises(ValueError, match="MOCLoss updates every option's termination"):
+        MOCLoss(agent, termination_objective="diversity")

@@ -85,3 +85,11 @@ def test_api_doc_lists_exactly_the_public_names():
     assert not extra, f"in docs/api.md but not in optionrl.__all__: {extra}"
     for name in optionrl.__all__:
         assert hasattr(optionrl, name), f"optionrl.__all__ names {name!r}, which is not defined"
+
+
+def test_the_generated_reference_covers_every_public_name():
+    reference = API_DOC.parent / "reference" / "index.md"
+    documented = re.findall(
+        r"^::: optionrl\.([A-Za-z_][A-Za-z0-9_]*)$", reference.read_text(), re.M
+    )
+    assert sorted(documented) == sorted(optionrl.__all__)

@@ -352,10 +352,10 @@ class MOCLoss(PPOCLoss):
             ``critic``) with a softmax :class:`PolicyOverOptions`.
         eta: weight of the all-options update, in [0, 1] (default 0.9, the value of the
             authors' continuous-control command, README of github mklissa/MOC).
-        clip_epsilon, entropy_coeff, option_entropy_coeff, critic_coeff, termination_coeff,
-            option_policy_coeff, termination_margin, option_policy_steps, clip_option_policy,
-            loss_critic_type, normalize_advantage, state_value: as :class:`PPOCLoss`
-            (``normalize_advantage`` standardises A_t(w) with m-weighted statistics).
+        **kwargs: every other argument of :class:`PPOCLoss`, meaning the same
+            (``normalize_advantage`` standardises A_t(w) with m-weighted statistics;
+            ``termination_objective`` must stay ``"advantage"``: MOC updates every option's
+            termination by its posterior).
         gamma, lmbda: not accepted (``TypeError``): call
             ``loss.make_value_estimator(gamma=..., lmbda=...)``.
 
@@ -409,6 +409,12 @@ class MOCLoss(PPOCLoss):
     def __init__(self, agent: OptionAgent | None = None, *, eta: float = 0.9, **kwargs: Any):
         if not 0.0 <= eta <= 1.0:
             raise ValueError(f"eta must be in [0, 1], got {eta}")
+        if kwargs.get("termination_objective", "advantage") != "advantage":
+            raise ValueError(
+                "MOCLoss updates every option's termination by its posterior and advantage; "
+                "termination_objective='diversity' (TDEOC) is PPOCLoss's and "
+                "OptionCriticLoss's"
+            )
         super().__init__(agent, **kwargs)
         self.eta = eta
 
