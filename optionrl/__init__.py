@@ -5,7 +5,8 @@ Never imports ``envs``: environments plug in through TorchRL specs and transform
 
 Quick start (one PPOC iteration)::
 
-    env = TransformedEnv(my_env, make_option_transforms(n_options))   # is_init + prev_option
+    env = prepare_env(my_env)    # float64 -> float32, a dict of observations -> one (if needed)
+    env = env.append_transform(make_option_transforms(n_options))   # is_init + prev_option
     agent = build_option_agent(env.observation_spec, env.action_spec_unbatched, n_options)
     loss = PPOCLoss(agent, clip_epsilon=0.2, termination_margin=0.01)
     loss.make_value_estimator(gamma=0.99, lmbda=0.95)   # not loss constructor args, as in TorchRL
@@ -57,7 +58,7 @@ from optionrl.objectives import (
     PPOCLoss,
 )
 from optionrl.train.diagnostics import OptionHealth, option_stats
-from optionrl.transforms import make_option_transforms
+from optionrl.transforms import make_option_transforms, prepare_env
 
 __all__ = [
     "DACGAE",
@@ -90,5 +91,6 @@ __all__ = [
     "keys",
     "make_option_transforms",
     "option_stats",
+    "prepare_env",
     "with_interest",
 ]

@@ -1,6 +1,8 @@
 # Generic Gymnasium env: optionrl-train env=gym env.factory.env_name=CartPole-v1
-# Any Box/Discrete env works as it is: float64 observations (MuJoCo) are cast to float32 where the
-# env is built (optionrl/apps/builders.py::build_env, TorchRL's DoubleToFloat).
+# Any Box/Discrete/MultiDiscrete/MultiBinary env works as it is: a Discrete space comes as TorchRL's
+# one-hot action and the policy writes one-hot codes (+env.factory.categorical_action_encoding=true
+# gives integer actions instead; same law); float64 observations (MuJoCo) are cast to float32
+# where the env is built (optionrl/apps/builders.py::build_env, TorchRL's DoubleToFloat).
 factory:
   _target_: torchrl.envs.GymEnv
   env_name: ???

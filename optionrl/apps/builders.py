@@ -16,7 +16,6 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import (
     Compose,
-    DoubleToFloat,
     EnvBase,
     ParallelEnv,
     RewardSum,
@@ -39,7 +38,7 @@ from optionrl.train.algorithms import (
 )
 from optionrl.train.coefficients import coefficient_schedules
 from optionrl.train.env_checks import FiniteObservations
-from optionrl.transforms import make_option_transforms
+from optionrl.transforms import float64_transforms, make_option_transforms
 
 BATCHING = ("native", "serial", "parallel", "single")
 
@@ -61,13 +60,6 @@ def _native_batch(env_cfg: DictConfig) -> dict[str, int]:
             f"passes env.num_envs to the factory as {arg}); remove env.factory.{arg}"
         )
     return {arg: int(env_cfg.num_envs)}
-
-
-def _has_float64(env: EnvBase) -> bool:
-    """Whether any leaf of ``env``'s specs (observations, reward, done, actions, state) is
-    float64; MLPs are float32, so such entries are cast (``DoubleToFloat``)."""
-    specs = (env.output_spec, env.input_spec)
-    return any(leaf.dtype == torch.float64 for spec in specs for leaf in spec.values(True, True))
 
 
 def _positive(env_cfg: DictConfig, key: str, default: float, *, nullable: bool) -> float | None:
@@ -120,7 +112,9 @@ def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBa
     ``FiniteObservations`` (:mod:`optionrl.train.env_checks`) stops the run at the first NaN
     or infinite observation, naming the env, the key and the step, before the policy reads it.
     ``DoubleToFloat`` is added whenever the base env's specs hold float64 entries (MuJoCo
-    Gymnasium envs emit float64 observations), so every env meets the float32 networks.
+    Gymnasium envs emit float64 observations, dm_control everything), so every env meets the
+    float32 networks: :func:`optionrl.transforms.float64_transforms`, the helper the Python
+    path's :func:`optionrl.prepare_env` uses too.
     Reward scaling comes after ``RewardSum``: logged episode returns stay in the env's units.
     """
     batching = env_cfg.batching
@@ -142,7 +136,7 @@ def build_env(env_cfg: DictConfig, *, n_options: int | None, seed: int) -> EnvBa
     else:
         raise ValueError(f"env.batching must be one of {BATCHING}, got {batching!r}")
     # first of all: a NaN observation is reported naming the env before anything uses it
-    transforms = [DoubleToFloat()] if _has_float64(base) else []
+    transforms = float64_transforms(base)
     transforms += [instantiate(t) for t in env_cfg.get("transforms") or []]
     transforms += [*observation_norm, StepCounter(), RewardSum(), *reward_scaling]
     if n_options is not None:

@@ -13,13 +13,18 @@ from typing import Literal
 
 import torch
 from torch import nn
-from torchrl.data import Bounded, Categorical, Composite, OneHot, TensorSpec, Unbounded
+from torchrl.data import Composite, TensorSpec
 
 from optionrl import keys
 from optionrl.modules.critic import OptionValueCritic
 from optionrl.modules.executor import OptionExecutor
 from optionrl.modules.interest import InterestFunction, with_interest
-from optionrl.modules.intra_option import Distribution, IntraOptionPolicy
+from optionrl.modules.intra_option import (
+    CONTINUOUS_DISTRIBUTIONS,
+    Distribution,
+    IntraOptionPolicy,
+    action_layout,
+)
 from optionrl.modules.networks import ObservationMLP, OptionConditionedMLP, Parameterisation
 from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
 from optionrl.modules.protocols import (
@@ -130,18 +135,21 @@ def _observation_dim(observation: int | TensorSpec, observation_keys: Sequence[s
     return int(observation.shape[-1])
 
 
-def _action_layout(action_spec: TensorSpec) -> tuple[Distribution | None, int, object, object]:
-    """(forced distribution or None, network width, low, high) from a TorchRL action spec."""
-    if isinstance(action_spec, Categorical):
-        return "categorical", int(action_spec.space.n), None, None
-    if isinstance(action_spec, OneHot):
-        raise ValueError("OneHot action specs are not supported; use a Categorical spec")
-    if isinstance(action_spec, Bounded | Unbounded):
-        width = 2 * int(action_spec.shape[-1])
-        low = getattr(action_spec.space, "low", -1.0)
-        high = getattr(action_spec.space, "high", 1.0)
-        return None, width, low, high
-    raise ValueError(f"unsupported action spec {type(action_spec).__name__}")
+def _check_float32(observation: int | TensorSpec, observation_keys: Sequence[str]) -> None:
+    """The networks are float32: a float64 observation would fail deep in a matmul."""
+    if isinstance(observation, int):
+        return
+    specs = (
+        {k: observation[k] for k in observation_keys}
+        if isinstance(observation, Composite)
+        else {"observation": observation}
+    )
+    double = sorted(str(k) for k, spec in specs.items() if spec.dtype == torch.float64)
+    if double:
+        raise ValueError(
+            f"observation entries {double} are float64 and the networks are float32; cast "
+            "the env first: env = optionrl.prepare_env(env) (TorchRL's DoubleToFloat)"
+        )
 
 
 def build_option_agent(
@@ -165,13 +173,18 @@ def build_option_agent(
     Args:
         observation: observation width, or an observation spec (a ``Composite`` is read at
             ``observation_keys``, whose last dims are concatenated).
-        action_spec: the spec of the entry at ``action_key`` (per env, unbatched).
-            ``Bounded``/``Unbounded`` (Gaussian policy) or ``Categorical`` (discrete).
+        action_spec: the spec of the entry at ``action_key`` (per env, unbatched):
+            ``Bounded``/``Unbounded`` (Gaussian policy); ``Categorical`` (index) or ``OneHot``
+            (one-hot code: ``GymEnv``'s default for a Gymnasium ``Discrete``), a categorical
+            policy that writes the encoding the spec declares; ``MultiCategorical``, ``Binary``
+            or ``MultiOneHot`` (Gymnasium ``MultiDiscrete``/``MultiBinary``), independent
+            categoricals. Any other spec is refused naming it
+            (:func:`~optionrl.modules.intra_option.action_layout`).
         n_options: number of options K.
         option_features: a [K] or [K, d] table fed to the shared networks instead of a one-hot
             code (the paper feeds K_f).
         distribution: for continuous actions, ``"tanh_normal"`` (squashed into the spec bounds)
-            or ``"normal"`` (the environment clips).
+            or ``"normal"`` (the environment clips); a discrete spec sets its own.
         option_policy: ``"softmax"`` (PPOC) or ``"epsilon_greedy"`` over Q_Omega (option-critic).
         interest: reweight the policy over options by a learned interest function I_w(s)
             (:func:`~optionrl.modules.interest.with_interest`; Khetarpal et al. 2020), whose
@@ -190,15 +203,24 @@ def build_option_agent(
         ... )
         >>> agent.policy.distribution, agent.critic.observation_keys, agent.option_policy.epsilon
         ('categorical', ['observation', 'goal'], 0.05)
+        >>> from torchrl.data import OneHot
+        >>> build_option_agent(3, OneHot(5), 2, hidden=(8,)).policy.distribution
+        'one_hot'
     """
     if n_options < 1:
         raise ValueError(f"n_options must be >= 1, got {n_options}")
     obs_dim = _observation_dim(observation, observation_keys)
-    forced, width, low, high = _action_layout(action_spec)
-    if forced is not None:
-        distribution = forced
-    elif distribution == "categorical":
-        raise ValueError("distribution='categorical' needs a Categorical action spec")
+    _check_float32(observation, observation_keys)
+    layout = action_layout(action_spec)
+    width, low, high = layout.width, layout.low, layout.high
+    if layout.distribution is not None:
+        distribution = layout.distribution
+    elif distribution not in CONTINUOUS_DISTRIBUTIONS:
+        raise ValueError(
+            f"distribution={distribution!r} needs a discrete action spec (a Categorical action "
+            f"spec, or OneHot, MultiCategorical, MultiOneHot, Binary); the spec is "
+            f"{type(action_spec).__name__}, continuous: use one of {CONTINUOUS_DISTRIBUTIONS}"
+        )
 
     def conditioned(out_dim: int) -> OptionConditionedMLP:
         return OptionConditionedMLP(
@@ -212,6 +234,8 @@ def build_option_agent(
         )
 
     policy_kwargs = {} if low is None else {"action_low": low, "action_high": high}
+    if layout.distribution not in (None, "categorical"):  # the encodings with their own dtype
+        policy_kwargs.update(action_nvec=layout.nvec, action_dtype=layout.dtype)
     policy = IntraOptionPolicy(
         conditioned(width),
         distribution=distribution,

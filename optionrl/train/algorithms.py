@@ -22,12 +22,13 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
-from torchrl.data import Categorical, TensorSpec
+from torchrl.data import TensorSpec
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import LossModule, ValueEstimators
 
 from optionrl.modules import OptionAgent, OptionFeature, build_option_agent
+from optionrl.modules.intra_option import action_layout, discrete_distribution
 from optionrl.train.coefficients import LinearSchedule
 
 OPTION_ALGORITHMS = ("ppoc", "oc", "dac", "moc", "ioc", "ioc_oc")
@@ -195,23 +196,34 @@ def build_ppo_algorithm(
 ) -> Algorithm:
     """Flat PPO baseline: a categorical actor for discrete actions, else a Gaussian one whose
     ``cfg["distribution"]`` is ``"tanh_normal"`` (squashed into the action bounds, the default)
-    or ``"normal"`` (unbounded), as for the option agent; and a value MLP."""
+    or ``"normal"`` (unbounded), as for the option agent; and a value MLP.
+
+    The discrete actors are the option agent's
+    (:func:`~optionrl.modules.intra_option.action_layout`): ``Categorical`` -> index,
+    ``OneHot`` (``GymEnv``'s default for ``Discrete``) -> one-hot code (TorchRL
+    ``OneHotCategorical``), ``MultiCategorical``/``Binary``/``MultiOneHot`` -> independent
+    categoricals; any other spec is refused naming it."""
     obs_keys = list(observation_keys)
     in_dim = _flat_input_dim(observation_shapes(env, obs_keys))
     hidden = list(cfg["hidden"])
     action_spec = env_action_spec(env, action_key)
-    if isinstance(action_spec, Categorical):
+    layout = action_layout(action_spec)
+    if layout.distribution is not None:
         net = MLP(
             in_features=in_dim,
-            out_features=int(action_spec.space.n),
+            out_features=layout.width,
             num_cells=hidden,
             activation_class=nn.Tanh,
+        )
+        dist_class, dist_kwargs = discrete_distribution(
+            layout.distribution, layout.nvec, layout.dtype
         )
         actor = ProbabilisticActor(
             TensorDictModule(net, in_keys=obs_keys, out_keys=["logits"]),
             in_keys=["logits"],
             spec=action_spec,
-            distribution_class=torch.distributions.Categorical,
+            distribution_class=dist_class,
+            distribution_kwargs=dist_kwargs or None,
             return_log_prob=True,
         )
     else:
