@@ -1,4 +1,5 @@
-"""The deliberation cost in its reward form (Harb et al. 2018), inside every option estimator.
+"""The deliberation cost in its reward form (Harb et al. 2018), inside every option estimator;
+and DEOC's diversity bonus eta D(s_{t+1}) added to the reward (Kamat & Precup 2020).
 
 U_c(s', w) = (1 - beta(s', w)) Q(s', w) + beta(s', w) (V(s') - c): with lambda = 0 the
 advantage is the one-step TD error, so the cost changes A_t by exactly
@@ -158,5 +159,57 @@ def test_a_termination_learning_rate_gives_the_termination_head_its_own_group():
     experiment = _experiment()  # null: two groups, as before the key existed
     try:
         assert len(experiment.algorithm.param_groups) == 2
+    finally:
+        experiment.close()
+
+
+BONUS = 0.7
+
+
+def _estimate_with(loss, rollout, **hyperparams):
+    loss.make_value_estimator(gamma=GAMMA, lmbda=0.0, **hyperparams)
+    return loss.value_estimator(rollout.clone())
+
+
+@pytest.mark.parametrize("loss_class", [PPOCLoss, MOCLoss, DACLoss])
+def test_the_diversity_bonus_adds_eta_d_next_to_each_one_step_advantage(
+    agent_and_rollout, loss_class
+):
+    from optionrl.objectives.diversity import option_diversity
+
+    agent, rollout = agent_and_rollout
+    free = _estimate_with(loss_class(agent), rollout)
+    bonus = _estimate_with(loss_class(agent), rollout, diversity_bonus=BONUS)
+    d_next = option_diversity(agent.policy, rollout["next"])
+    shift = (bonus["advantage"] - free["advantage"]).squeeze(-1)
+    assert torch.allclose(shift, BONUS * d_next, atol=1e-6)
+    assert torch.allclose(bonus["next", "option_diversity"].squeeze(-1), d_next)
+    if loss_class is DACLoss:  # the master advantage's reward is the same shaped one
+        master = (bonus["master_advantage"] - free["master_advantage"]).squeeze(-1)
+        assert torch.allclose(master, BONUS * d_next, atol=1e-6)
+    if loss_class is MOCLoss:  # every option's one-step target
+        multi = bonus["multi_value_target"] - free["multi_value_target"]
+        assert torch.allclose(multi, (BONUS * d_next).unsqueeze(-1).expand_as(multi), atol=1e-6)
+
+
+def test_zero_bonus_is_todays_estimator_and_a_negative_one_is_refused(agent_and_rollout):
+    agent, rollout = agent_and_rollout
+    default = _estimate_with(PPOCLoss(agent), rollout)
+    zero = _estimate_with(PPOCLoss(agent), rollout, diversity_bonus=0.0)
+    assert ("next", "option_diversity") not in zero.keys(True)
+    for key in default.keys(True, True):
+        assert torch.equal(default[key], zero[key]), key
+    with pytest.raises(ValueError, match="diversity_bonus must be >= 0"):
+        PPOCLoss(agent).make_value_estimator(diversity_bonus=-1.0)
+
+
+def test_the_config_sets_the_diversity_bonus():
+    experiment = _experiment("algo.diversity_bonus=0.5")
+    try:
+        estimator = experiment.algorithm.loss.value_estimator
+        assert (
+            estimator.diversity_bonus == 0.5
+            and estimator.policy is experiment.algorithm.agent.policy
+        )
     finally:
         experiment.close()

@@ -94,6 +94,7 @@ class OptionAlgoConfig(AlgoConfig):
     # cost c charged at each termination inside the return (Harb et al. 2018); null: none
     deliberation_cost: float | None = None
     termination_lr: float | None = None  # the termination head's own learning rate; null: lr
+    diversity_bonus: float | None = None  # DEOC's eta D(s') added to the reward; null: none
 
 
 @dataclass
@@ -178,6 +179,7 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "algo.epsilon": (_unit, "in [0, 1]"),
     "algo.deliberation_cost": (_at_least(0.0), ">= 0 or null (no deliberation cost)"),
     "algo.termination_lr": (_positive, "a finite number > 0 or null (= algo.lr)"),
+    "algo.diversity_bonus": (_at_least(0.0), ">= 0 or null (no diversity bonus)"),
 }
 
 

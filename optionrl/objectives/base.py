@@ -170,6 +170,8 @@ class OptionLossBase(LossModule):
                 ``agent.executor`` when the loss was built from an agent).
             deliberation_cost: c >= 0 charged at each termination inside the return (Harb et
                 al. 2018; default 0, none): :func:`~optionrl.objectives.value.continuation_value`.
+            diversity_bonus: eta >= 0, DEOC's pseudo-reward eta D(s_{t+1}) added to r_t
+                (default 0, none): :meth:`~optionrl.objectives.value.OptionGAE.shaped_reward`.
 
         Examples:
             >>> from torchrl.data import Bounded
@@ -198,6 +200,7 @@ class OptionLossBase(LossModule):
             "state_value": hyperparams.pop("state_value", self.state_value),
             "behaviour": hyperparams.pop("behaviour", self.behaviour),
             "deliberation_cost": hyperparams.pop("deliberation_cost", 0.0),
+            "diversity_bonus": hyperparams.pop("diversity_bonus", 0.0),
         }
         if hyperparams:
             raise ValueError(
@@ -211,8 +214,9 @@ class OptionLossBase(LossModule):
         return self
 
     def _estimator_parts(self) -> dict[str, Any]:
-        """Modules besides the value terms that :attr:`value_estimator_class` needs."""
-        return {}
+        """Modules besides the value terms that :attr:`value_estimator_class` takes: the
+        intra-option policy (MOC's per-option log-probabilities, the diversity bonus)."""
+        return {"policy": self.policy}
 
     def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
         """Forward the loss's keys that the estimator accepts to it."""

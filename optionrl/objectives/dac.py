@@ -241,7 +241,7 @@ class DACGAE(OptionGAE):
         prev = torch.where(is_init, 0, tensordict.get(tk.prev_option))
         v_high = self.master_value(tensordict, prev, is_init)
         u_next = self.master_value(next_td, option, torch.zeros_like(is_init))
-        reward = next_td.get(tk.reward)
+        reward = self.shaped_reward(tensordict)
         master_advantage, _ = gae_scan(  # the same GAE recursion as OptionGAE's A^L
             self.gamma,
             self.lmbda,

@@ -226,14 +226,13 @@ class MOCEstimator(OptionGAE):
     default_keys = _AcceptedKeys
 
     def __init__(self, *, policy: IntraOptionPart, **kwargs: Any):
-        super().__init__(**kwargs)
+        super().__init__(policy=policy, **kwargs)
         check_part(policy, IntraOptionPart, "policy")
         if policy.n_options != self.terms.critic.n_options:
             raise ValueError(
                 f"the intra-option policy has n_options={policy.n_options}, the critic "
                 f"{self.terms.critic.n_options}; all option modules must agree"
             )
-        self.policy = policy
         self.set_keys(action=policy.action_key, sample_log_prob=policy.log_prob_key)
 
     @classmethod
@@ -306,7 +305,7 @@ class MOCEstimator(OptionGAE):
         beta_next = self._behaviour_beta(expand_options(next_td, obs_keys, n_options), every)
         v_next = self._behaviour_state_value(next_td, q_next).unsqueeze(-1)
         u_next = continuation_value(q_next, v_next, beta_next, self.deliberation_cost)
-        reward = next_td.get(tk.reward).reshape(batch_size).unsqueeze(-1)
+        reward = self.shaped_reward(tensordict).reshape(batch_size).unsqueeze(-1)
         bootstrap = (~next_td.get(tk.terminated).reshape(batch_size)).unsqueeze(-1).to(q.dtype)
         target = reward + self.gamma * bootstrap * u_next
         index = option.unsqueeze(-1)
@@ -425,10 +424,6 @@ class MOCLoss(PPOCLoss):
         weights before the epochs, which are the behaviour's only then (not with
         ``collector.overlap=true``, one update behind). eta = 0 reads stored probabilities only."""
         return self.eta > 0
-
-    def _estimator_parts(self) -> dict[str, Any]:
-        """MOCEstimator evaluates the old log-probabilities of a_t under every option."""
-        return {"policy": self.policy}
 
     def _per_option(self, tensordict: TensorDictBase, key: str) -> torch.Tensor:
         """Entry ``key`` of shape [*B, K] (written by :class:`MOCEstimator`)."""

@@ -54,7 +54,14 @@ from optionrl import keys
 from optionrl.modules.agent import OptionAgent
 from optionrl.modules.behaviour import StageBehaviour, stage_behaviour_of
 from optionrl.modules.executor import OptionExecutor
-from optionrl.modules.protocols import CriticPart, OptionPolicyPart, TerminationPart, check_part
+from optionrl.modules.protocols import (
+    CriticPart,
+    IntraOptionPart,
+    OptionPolicyPart,
+    TerminationPart,
+    check_part,
+)
+from optionrl.objectives.diversity import option_diversity
 
 StateValueMode = Literal["policy", "max"]
 STATE_VALUE_MODES: tuple[str, ...] = ("policy", "max")
@@ -318,8 +325,17 @@ class OptionGAE(nn.Module):
         behaviour: Behaviour = None,
         value_terms: OptionValueTerms | None = None,
         deliberation_cost: float = 0.0,
+        diversity_bonus: float = 0.0,
+        policy: IntraOptionPart | None = None,
     ):
         super().__init__()
+        if not diversity_bonus >= 0.0:
+            raise ValueError(f"diversity_bonus must be >= 0, got {diversity_bonus}")
+        if diversity_bonus > 0 and policy is None:
+            raise ValueError(
+                "diversity_bonus needs the intra-option policy (policy=...): the bonus is the "
+                "options' diversity D(s') of their action distributions"
+            )
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")
         if not 0.0 <= lmbda <= 1.0:
@@ -344,6 +360,8 @@ class OptionGAE(nn.Module):
         self.gamma = gamma
         self.lmbda = lmbda
         self.deliberation_cost = float(deliberation_cost)
+        self.diversity_bonus = float(diversity_bonus)
+        self.policy = policy
         self.state_value = state_value
         self.terms = value_terms
         self.behaviour = behaviour
@@ -426,6 +444,23 @@ class OptionGAE(nn.Module):
         v_next = self._behaviour_state_value(next_td, q_next, probs_next)
         return q, q_next, v, v_next
 
+    def shaped_reward(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """r_t, plus eta D(s_{t+1}) with ``diversity_bonus`` eta > 0: DEOC's pseudo-reward
+        (Kamat & Precup 2020) inside every target and advantage, D the options' diversity at
+        the next state (:func:`~optionrl.objectives.diversity.option_diversity`). DEOC mixes
+        (1 - tau) r + tau D; this adds eta D to r, the same up to the return's scale 1 / (1 -
+        tau) (eta = tau / (1 - tau)). D(s_{t+1}) is computed once and kept in the input as
+        ``("next", "option_diversity")``."""
+        reward = tensordict.get(("next", self.tensor_keys.reward))
+        if self.diversity_bonus == 0:
+            return reward
+        diversity = tensordict.get(("next", "option_diversity"), None)
+        if diversity is None:
+            diversity = option_diversity(self.policy, tensordict.get("next"))
+            diversity = diversity.reshape(reward.shape).to(reward.dtype)
+            tensordict.set(("next", "option_diversity"), diversity)
+        return reward + self.diversity_bonus * diversity
+
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if tensordict.batch_dims < 1:
@@ -443,7 +478,7 @@ class OptionGAE(nn.Module):
         )
         q_taken = gather_option(q, option)
 
-        reward = next_td.get(tk.reward)
+        reward = self.shaped_reward(tensordict)
         feature_shape = reward.shape[tensordict.batch_dims :]
         if feature_shape != (1,):
             raise ValueError(

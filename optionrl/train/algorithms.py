@@ -155,6 +155,7 @@ def build_option_algorithm(
         gamma=float(cfg["gamma"]),
         lmbda=float(cfg["lmbda"]),
         deliberation_cost=float(cfg.get("deliberation_cost") or 0.0),  # null: none
+        diversity_bonus=float(cfg.get("diversity_bonus") or 0.0),  # null: none
     )
     return Algorithm(
         name=cfg["name"],
