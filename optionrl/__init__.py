@@ -19,7 +19,8 @@ Quick start (one PPOC iteration)::
             ...
 
 Stage overrides: ``agent.executor.fixed_option = i`` and ``agent.executor.termination_enabled =
-False`` change the behaviour (the estimator follows them); ``agent.set_trainable(part, False)``
+False`` change the behaviour, one ``StageBehaviour`` that the executor, the estimators and the
+losses all consult; ``agent.set_trainable(part, False)``
 freezes ``"intra_option_policy"``, ``"termination"``, ``"option_policy"`` or ``"critic"``.
 Custom parts implement the protocols ``IntraOptionPart``, ``TerminationPart``,
 ``OptionPolicyPart`` and ``CriticPart``. Every public name is listed in ``docs/api.md``.
@@ -40,6 +41,7 @@ from optionrl.modules import (
     OptionPolicyPart,
     OptionValueCritic,
     PolicyOverOptions,
+    StageBehaviour,
     TerminationHead,
     TerminationPart,
     build_option_agent,
@@ -84,6 +86,7 @@ __all__ = [
     "OptionValueCritic",
     "PPOCLoss",
     "PolicyOverOptions",
+    "StageBehaviour",
     "TerminationHead",
     "TerminationPart",
     "build_option_agent",

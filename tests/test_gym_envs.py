@@ -147,13 +147,15 @@ def test_float64_observations_and_actions_are_cast(factory):
 
 
 def test_float32_envs_get_no_cast():
-    # keeps the transform stack (and the task-state paths of old checkpoints) of float32 envs
+    # keeps the transform stack (and the task-state paths of old checkpoints) of float32 envs:
+    # the NaN check comes last, after every transform an old checkpoint knows
     env = build_env(
         env_cfg({"_target_": "torchrl.envs.GymEnv", "env_name": "CartPole-v1"}),
         n_options=None,
         seed=0,
     )
-    assert [type(t).__name__ for t in env.transform] == ["StepCounter", "RewardSum"]
+    names = [type(t).__name__ for t in env.transform]
+    assert names == ["StepCounter", "RewardSum", "FiniteObservations"]
     env.close()
 
 
@@ -342,6 +344,10 @@ OPTION_MACHINERY = {
     "algo.loss.master_entropy_coeff",  # dac
     "algo.loss.master_coeff",
     "algo.loss.interest_coeff",  # ioc_oc
+    # the option regularisers (off: null), which flat PPO's schema does not have
+    "algo.deliberation_cost",
+    "algo.termination_lr",
+    "algo.diversity_bonus",
 }
 #: On the snake the options are K_f values (flat PPO holds K_f = 1.0) and the option methods
 #: free them in stages (stage/paper); flat PPO has one stage.
