@@ -92,6 +92,9 @@ ARMS: dict[str, Callable[[int], tuple[str, ...]]] = {
         *_entropy_schedule(budget),
         "+algo.loss.option_balance_coeff=0.1",
     ),
+    # added 2026-12-22 (docs/option_health.md, "Changes to the protocol")
+    "deoc": lambda budget: ("algo.diversity_bonus=0.1",),
+    "tdeoc": lambda budget: ("+algo.loss.termination_objective=diversity",),
 }
 #: the PPOC-on-HalfCheetah ablations (docs/option_health.md)
 ABLATIONS: dict[str, Callable[[int], tuple[str, ...]]] = {

@@ -46,6 +46,8 @@ def test_every_arm_builds_its_mechanism(study):
             and a.loss.value_estimator.deliberation_cost == 0.1
             and "option_entropy_coeff" in a.coefficient_schedules
         ),
+        "deoc": lambda a: a.loss.value_estimator.diversity_bonus == 0.1,
+        "tdeoc": lambda a: a.loss.termination_objective == "diversity",
         "ppoc_k1": lambda a: a.n_options == 1,
         "ppoc_no_option_entropy": lambda a: a.loss.option_entropy_coeff == 0.0,
     }
