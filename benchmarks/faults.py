@@ -336,29 +336,21 @@ def run_dir_disagrees_with_hydra(work: Path, extra: list[str]) -> Row:
     return row
 
 
+def _refused(work: Path, command: list[str], fault: str, expected: str) -> Row:
+    """A fault the app must refuse before any run exists: exit 1, ``expected`` in its output."""
+    result = _run(command, work)
+    return _row(fault, result.stdout + result.stderr, result.returncode, 1, expected, None)
+
+
 def run_dir_is_a_file(work: Path, extra: list[str]) -> Row:
     (work / "taken").write_text("a file")
-    result = _run([*_app("train"), *TINY, *extra, "run_dir=taken"], work)
-    return _row(
-        "run_dir is an existing file",
-        result.stdout + result.stderr,
-        result.returncode,
-        1,
-        "is a file, not a directory",
-        None,
-    )
+    command = [*_app("train"), *TINY, *extra, "run_dir=taken"]
+    return _refused(work, command, "run_dir is an existing file", "is a file, not a directory")
 
 
 def run_dir_read_only(work: Path, extra: list[str]) -> Row:
-    result = _run([*_app("train"), *TINY, *extra, "run_dir=/sys/optionrl_faults"], work)
-    return _row(
-        "run_dir on a read-only file system",
-        result.stdout + result.stderr,
-        result.returncode,
-        1,
-        "is not writable",
-        None,
-    )
+    command = [*_app("train"), *TINY, *extra, "run_dir=/sys/optionrl_faults"]
+    return _refused(work, command, "run_dir on a read-only file system", "is not writable")
 
 
 def total_frames_below_one_batch(work: Path, extra: list[str]) -> Row:

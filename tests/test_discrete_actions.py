@@ -19,6 +19,7 @@ import pytest
 import torch
 from omegaconf import open_dict
 from tensordict import TensorDict
+from tiny_cli import TINY_OVERRIDES
 from torchrl.data import (
     Binary,
     Bounded,
@@ -41,17 +42,7 @@ from optionrl.train.algorithms import build_ppo_algorithm
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
 
-TINY = [
-    "total_frames=128",
-    "collector.frames_per_batch=64",
-    "env.num_envs=2",
-    "algo.hidden=[16]",
-    "algo.epochs=1",
-    "algo.minibatch_size=64",
-    "progress_bar=false",
-    "eval.every=0",
-    "checkpoint.every=1",
-]
+TINY = ["total_frames=128", *TINY_OVERRIDES]
 
 
 def _obs_td(n: int = 6, dim: int = 3, option: int | None = None) -> TensorDict:

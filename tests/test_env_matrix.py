@@ -25,6 +25,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
+from tiny_cli import TINY_OVERRIDES
 from torchrl.collectors import Collector
 from torchrl.envs import (
     DMControlEnv,
@@ -57,16 +58,7 @@ ENVS = {
     "pendulum": ["env=gym", "env.factory.env_name=Pendulum-v1"],
     "dmc": ["env=dmc", "env.factory.env_name=cartpole", "env.factory.task_name=swingup"],
 }
-TINY = [
-    "collector.frames_per_batch=64",
-    "env.num_envs=2",
-    "algo.hidden=[16]",
-    "algo.epochs=1",
-    "algo.minibatch_size=64",
-    "progress_bar=false",
-    "eval.every=0",
-    "checkpoint.every=1",
-]
+TINY = TINY_OVERRIDES
 
 
 def _overrides(algo: str, env: str) -> list[str]:
