@@ -235,6 +235,7 @@ def select(metrics: dict[str, dict[str, Any]], tasks: tuple[str, ...]) -> dict[s
     """Rule S: the arms that pass on every task, ranked by their mean return relative to PPO's
     (top two); if none passes, the arm with the most healthy seeds, "best available"."""
     arms = set.intersection(*(set(metrics[t]["arms"]) for t in tasks)) if tasks else set()
+    arms = {a for a in arms if all(metrics[t]["arms"][a]["seeds"] for t in tasks)}
 
     def relative(arm: str) -> float:
         return float(
@@ -251,7 +252,7 @@ def select(metrics: dict[str, dict[str, Any]], tasks: tuple[str, ...]) -> dict[s
     if passing:
         return {"selected": sorted(passing, key=relative, reverse=True)[:2], "label": "passes"}
     if not arms:
-        return {"selected": [], "label": "no arm has runs on every task"}
+        return {"selected": [], "label": "no arm has a complete seed on every task"}
     best = max(
         sorted(arms),
         key=lambda a: (sum(metrics[t]["arms"][a]["healthy_seeds"] for t in tasks), relative(a)),

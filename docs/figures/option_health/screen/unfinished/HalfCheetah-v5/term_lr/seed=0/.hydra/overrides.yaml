@@ -1,0 +1,10 @@
+- experiment=mujoco_ppoc
+- env.factory.env_name=HalfCheetah-v5
+- algo.termination_lr=5e-7
+- seed=0
+- total_frames=300000
+- run_dir='outputs/option_health/screen/HalfCheetah-v5/term_lr/seed=0'
+- resume=auto
+- progress_bar=false
+- compile=true
+- max_minutes=8.8
