@@ -355,7 +355,7 @@ def test_each_term_moves_only_its_parts(term, parameterisation):
     agent = build_option_agent(
         4, Bounded(-1, 1, shape=(2,)), 3, hidden=(16, 16), parameterisation=parameterisation
     )
-    out = DACLoss(agent)(_mlp_batch(agent))
+    out = DACLoss(agent, entropy_coeff=0.01)(_mlp_batch(agent))  # c_H > 0: loss_entropy moves pi
     out[term].backward()
     for part in PART_NAMES:
         grads = [p.grad for p in agent.parameters_of(part)]

@@ -544,7 +544,7 @@ def test_each_term_moves_only_its_parameters(option_policy):
     interest = _interest(4, 3, "shared")
     agent = _with_interest(base, interest)
     loss_cls = InterestPPOCLoss if option_policy == "softmax" else InterestOptionCriticLoss
-    loss = loss_cls(agent)
+    loss = loss_cls(agent, entropy_coeff=0.01)  # c_H > 0: loss_entropy moves pi
     batch = _mlp_batch(agent)
     interest_ids = {id(p) for p in interest.parameters()}
     groups = {name: list(agent.parameters_of(name)) for name in PART_NAMES}

@@ -86,6 +86,7 @@ COEFFS = dict(
     termination_coeff=2.0,
     option_policy_coeff=1.5,
     termination_margin=0.1,
+    normalize_advantage=False,  # the hand computations use the raw advantage
 )
 
 

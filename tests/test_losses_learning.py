@@ -51,7 +51,7 @@ def test_ppoc_learns_to_match_the_bit():
     rewards = _train(
         PPOCLoss, "softmax", value_kwargs=dict(gamma=0.9, lmbda=0.95), entropy_coeff=0.001
     )
-    assert sum(rewards[:3]) / 3 < 0.7
+    assert rewards[0] < 0.7  # the untrained policy's batch: near chance (0.5)
     assert sum(rewards[-3:]) / 3 > 0.9, rewards
 
 

@@ -81,9 +81,9 @@ def test_gamma_and_lmbda_go_to_make_value_estimator_only():
     loss = OptionCriticLoss(agent)
     # the default estimator (built on first use) keeps A2OC's n-step returns
     assert (loss.value_estimator.gamma, loss.value_estimator.lmbda) == (0.99, 1.0)
-    assert loss.value_estimator.state_value == "max"
-    loss.make_value_estimator(gamma=0.9, state_value="policy")
+    assert loss.value_estimator.state_value == "policy"  # the loss's rule
+    loss.make_value_estimator(gamma=0.9, state_value="max")
     assert (loss.value_estimator.gamma, loss.value_estimator.lmbda) == (0.9, 1.0)
     # one OptionValueTerms per loss, shared by the estimator whatever its V(s) rule
     assert loss.value_estimator.terms is loss.values
-    assert loss.state_value == "max" and loss.value_estimator.state_value == "policy"
+    assert loss.state_value == "policy" and loss.value_estimator.state_value == "max"

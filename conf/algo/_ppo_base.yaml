@@ -5,7 +5,10 @@
 # algo=ppo or algo=ppoc. (oc.yaml does not extend it: option-critic is an A2C-style method, one
 # gradient step per batch with n-step returns and no clipping.)
 # Both losses also agree on what is not set here: critic_coeff 1.0 and loss_critic_type
-# smooth_l1 are the defaults of TorchRL's ClipPPOLoss and of optionrl's PPOCLoss.
+# smooth_l1 are the defaults of TorchRL's ClipPPOLoss and of optionrl's PPOCLoss. The loss values
+# below are also the Python defaults of PPOCLoss, DACLoss, MOCLoss and InterestPPOCLoss (a script
+# and a CLI run train the same algorithm: tests/test_defaults.py); they are set here because
+# TorchRL's ClipPPOLoss (algo=ppo) defaults to entropy_coeff 0.01 and normalize_advantage false.
 hidden: [128, 128]
 distribution: tanh_normal # continuous actions: tanh_normal | normal
 lr: 3.0e-4

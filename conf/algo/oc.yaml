@@ -17,6 +17,7 @@ lmbda: 1.0 # n-step returns to the rollout end (A2OC)
 epochs: 1
 minibatch_size: null # whole batch
 max_grad_norm: 1.0
+# the loss values are OptionCriticLoss's Python defaults too (tests/test_defaults.py)
 loss:
   _target_: optionrl.objectives.OptionCriticLoss
   _partial_: true

@@ -66,9 +66,9 @@ Where this differs from the DeepRL code: both surrogates are summed in every min
 DAC+A2C sums them too; its DAC+PPO runs one PPO phase per MDP); the critic regresses Q(s_t, w_t)
 on the low MDP's GAE target only (TorchRL's PPO target; DeepRL also fits the pi^H-mixture V^H of
 the same Q to the high MDP's return, and uses lambda = 1 returns as targets); advantages are
-standardised per minibatch (TorchRL's rule; DeepRL standardises over the whole batch); the
-intra-option policies get an entropy bonus c_H (default 0.01, as PPOC's; DeepRL's DAC+PPO has
-none on the low MDP and puts its entropy weight on pi^H only: ``entropy_coeff=0`` is that).
+standardised per minibatch (TorchRL's rule; DeepRL standardises over the whole batch). As in
+DeepRL's DAC+PPO, the intra-option policies get no entropy bonus by default (``entropy_coeff``
+c_H = 0, as PPOC's) and the entropy weight is on pi^H (``master_entropy_coeff`` 0.01).
 
 Reference: S. Zhang, S. Whiteson, "DAC: The Double Actor-Critic Architecture for Learning
 Options", NeurIPS 2019 (arXiv:1904.12691).
@@ -268,15 +268,24 @@ class DACLoss(OptionLossBase):
     Args:
         agent: an :class:`OptionAgent` (or pass ``policy``, ``termination``, ``option_policy``,
             ``critic``). The policy over options must be a softmax :class:`PolicyOverOptions`.
-        clip_epsilon: PPO clip range eps for both ratios.
-        entropy_coeff, master_entropy_coeff: c_H (entropy of pi), c_HM (entropy of pi^H).
-        critic_coeff, master_coeff: c_Q, c_M.
-        loss_critic_type: ``"smooth_l1"`` (TorchRL's PPO default), ``"l2"`` or ``"l1"``.
-        normalize_advantage: standardise A^L and A^H (each over the batch, as TorchRL's PPO).
+        clip_epsilon: PPO clip range eps for both ratios (default 0.2, PPOC's and DeepRL's).
+        entropy_coeff: c_H, entropy of pi (default 0.0: DeepRL's DAC+PPO has no entropy bonus
+            on the low MDP; PPOC's default, see :class:`PPOCLoss` for TorchRL's 0.01).
+        master_entropy_coeff: c_HM, entropy of pi^H (default 0.01, DeepRL's
+            ``entropy_weight``).
+        critic_coeff, master_coeff: c_Q, c_M (default 1.0 each).
+        loss_critic_type: ``"smooth_l1"`` (default, TorchRL's PPO default), ``"l2"`` or
+            ``"l1"``.
+        normalize_advantage: standardise A^L and A^H, each over the minibatch (default True,
+            as DeepRL's DAC and PPOC's; TorchRL's ``ClipPPOLoss`` defaults to False).
+        option_balance_coeff: c_bal of ``loss_option_balance`` (default 0.0: off).
         gamma, lmbda: not accepted (``TypeError``), as in TorchRL: call
             ``loss.make_value_estimator(gamma=..., lmbda=...)`` to configure the
             :class:`DACGAE` used when the input has no advantage (default gamma 0.99,
-            lmbda 0.95); built from an agent it honours ``agent.executor``'s stage overrides.
+            lmbda 0.95, as PPOC's); built from an agent it honours ``agent.executor``'s stage
+            overrides.
+
+    The defaults are those of ``optionrl-train algo=dac`` (``tests/test_defaults.py``).
 
     Outputs, besides the ``loss_*`` terms: ``clip_fraction`` / ``kl_approx`` (low ratio),
     ``master_clip_fraction`` / ``master_kl_approx`` (high ratio), ``entropy``,
@@ -328,12 +337,12 @@ class DACLoss(OptionLossBase):
         option_policy: PolicyOverOptions | None = None,
         critic: CriticPart | None = None,
         clip_epsilon: float = 0.2,
-        entropy_coeff: float = 0.01,
+        entropy_coeff: float = 0.0,
         master_entropy_coeff: float = 0.01,
         critic_coeff: float = 1.0,
         master_coeff: float = 1.0,
         loss_critic_type: str = "smooth_l1",
-        normalize_advantage: bool = False,
+        normalize_advantage: bool = True,
         option_balance_coeff: float = 0.0,
         gamma: None = None,
         lmbda: None = None,

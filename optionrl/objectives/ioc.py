@@ -106,6 +106,8 @@ class InterestPPOCLoss(PPOCLoss):
             :class:`~optionrl.modules.interest.InterestPolicyOverOptions` (or pass the parts).
         **kwargs: every keyword argument of :class:`PPOCLoss`, with the same defaults.
 
+    The defaults are those of ``optionrl-train algo=ioc`` (``tests/test_defaults.py``).
+
     Examples:
         >>> import torch
         >>> from torchrl.envs import GymEnv, TransformedEnv
@@ -186,10 +188,12 @@ class InterestOptionCriticLoss(OptionCriticLoss):
 
     Args:
         agent: an :class:`OptionAgent` (or pass the parts, see :class:`OptionCriticLoss`).
-        interest_coeff: c_I.
-        state_value: ``"policy"`` (default: V under pi_{I,Omega}, as in the authors' critic) or
-            ``"max"`` (max_w Q, OptionCriticLoss's default, which ignores the interests).
+        interest_coeff: c_I (default 1.0).
+        state_value: ``"policy"`` (default, as OptionCriticLoss's: V under pi_{I,Omega}, as in
+            the authors' critic) or ``"max"`` (max_w Q, which ignores the interests).
         **kwargs: every other keyword argument of :class:`OptionCriticLoss`, same defaults.
+
+    The defaults are those of ``optionrl-train algo=ioc_oc`` (``tests/test_defaults.py``).
 
     Examples:
         >>> import torch

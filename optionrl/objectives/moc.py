@@ -351,12 +351,15 @@ class MOCLoss(PPOCLoss):
             ``critic``) with a softmax :class:`PolicyOverOptions`.
         eta: weight of the all-options update, in [0, 1] (default 0.9, the value of the
             authors' continuous-control command, README of github mklissa/MOC).
-        **kwargs: every other argument of :class:`PPOCLoss`, meaning the same
+        **kwargs: every other argument of :class:`PPOCLoss`, with its defaults and meaning
             (``normalize_advantage`` standardises A_t(w) with m-weighted statistics;
             ``termination_objective`` must stay ``"advantage"``: MOC updates every option's
             termination by its posterior).
         gamma, lmbda: not accepted (``TypeError``): call
-            ``loss.make_value_estimator(gamma=..., lmbda=...)``.
+            ``loss.make_value_estimator(gamma=..., lmbda=...)`` (default gamma 0.99, lmbda 0.95,
+            as PPOC's).
+
+    The defaults are those of ``optionrl-train algo=moc`` (``tests/test_defaults.py``).
 
     Besides the ``loss_*`` terms the output has PPOC's diagnostics (``clip_fraction``,
     ``kl_approx``, ``entropy``, ``termination_prob``, ``option_entropy``, all m-weighted) and

@@ -8,8 +8,8 @@ Loss terms (scalars in the output TensorDict; their sum is the total loss):
 * ``loss_entropy``     = -c_H mean_t H(pi(. | s_t, w_t));
 * ``loss_critic``      = c_Q mean_t d(Q(s_t, w_t), G_t) (squared error by default);
 * ``loss_termination`` = c_beta mean_{t: not is_init} beta(s_t, w_{t-1})
-  (Q(s_t, w_{t-1}) - V(s_t) + xi), V(s) = max_w Q(s, w) by default — the termination gradient
-  theorem, with xi the deliberation cost (margin) of Harb et al. 2018.
+  (Q(s_t, w_{t-1}) - V(s_t) + xi), V(s) = sum_w pi_Omega(w | s) Q(s, w) by default — the
+  termination gradient theorem, with xi the deliberation cost (margin) of Harb et al. 2018.
 
 The policy over options is epsilon-greedy over Q_Omega (no parameters); a softmax policy over
 options is accepted for V(s) but not trained by this loss (use :class:`PPOCLoss` for that).
@@ -48,14 +48,25 @@ class OptionCriticLoss(OptionLossBase):
     Args:
         agent: an :class:`OptionAgent` (or pass ``policy``, ``termination``, ``option_policy``,
             ``critic``).
-        entropy_coeff, critic_coeff, termination_coeff: c_H, c_Q, c_beta.
-        termination_margin: xi, the deliberation cost.
-        loss_critic_type: ``"l2"`` (default), ``"smooth_l1"`` or ``"l1"``.
-        state_value: V(s) = max_w Q(s, w) (``"max"``, default) or E_{pi_Omega} Q (``"policy"``).
+        entropy_coeff: c_H (default 0.01, A3C's entropy weight, Mnih et al. 2016, on which
+            A2OC builds).
+        critic_coeff: c_Q (default 0.5, A2C's value-loss weight, OpenAI baselines' ``vf_coef``).
+        termination_coeff: c_beta (default 1.0).
+        termination_margin: xi, the deliberation cost (default 0.01).
+        loss_critic_type: ``"l2"`` (default: A2OC's squared TD error), ``"smooth_l1"`` or
+            ``"l1"``.
+        normalize_advantage: standardise A_t over the batch (default False: A2OC's advantage
+            is the raw n-step return minus Q).
+        state_value: V(s) = E_{pi_Omega} Q (``"policy"``, default: Bacon et al. 2017's
+            V_Omega(s) = sum_w pi_Omega(w | s) Q_Omega(s, w), exact for the epsilon-greedy
+            pi_Omega) or max_w Q(s, w) (``"max"``, the greedy approximation of V_Omega).
+        termination_objective: ``"advantage"`` (default) or ``"diversity"`` (TDEOC).
         gamma, lmbda: not accepted (``TypeError``), as in TorchRL: call
             ``loss.make_value_estimator(gamma=..., lmbda=...)`` to configure the
             :class:`OptionGAE` (default gamma 0.99, ``lmbda=1``: A2OC's n-step returns); built
             from an agent it honours ``agent.executor``'s stage overrides.
+
+    The defaults are those of ``optionrl-train algo=oc`` (``tests/test_defaults.py``).
 
     Examples:
         >>> import torch
@@ -94,7 +105,7 @@ class OptionCriticLoss(OptionLossBase):
         termination_margin: float = 0.01,
         loss_critic_type: str = "l2",
         normalize_advantage: bool = False,
-        state_value: StateValueMode = "max",
+        state_value: StateValueMode = "policy",
         termination_objective: TerminationObjective = "advantage",
         gamma: None = None,
         lmbda: None = None,

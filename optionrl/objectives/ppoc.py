@@ -53,19 +53,38 @@ class PPOCLoss(OptionLossBase):
     Args:
         agent: an :class:`OptionAgent` (or pass ``policy``, ``termination``, ``option_policy``,
             ``critic``). The policy over options must be a softmax :class:`PolicyOverOptions`.
-        clip_epsilon: PPO clip range eps for both ratios.
-        entropy_coeff, option_entropy_coeff: c_H, c_HOmega.
-        critic_coeff, termination_coeff, option_policy_coeff: c_Q, c_beta, c_Omega.
-        termination_margin: xi (deliberation cost, Harb et al. 2018).
-        option_policy_steps: ``"switch"`` or ``"all"`` (see module docstring).
-        clip_option_policy: PPO-clip the option-policy ratio (needs ``option_log_prob``).
-        loss_critic_type: ``"smooth_l1"`` (TorchRL's PPO default), ``"l2"`` or ``"l1"``.
-        normalize_advantage: standardise A_t over the batch (as TorchRL's PPO).
-        state_value: V(s) = E_{pi_Omega} Q (``"policy"``) or max_w Q (``"max"``).
+        clip_epsilon: PPO clip range eps for both ratios (default 0.2: Schulman et al. 2017,
+            Sec. 6.1, and TorchRL's ``ClipPPOLoss``).
+        entropy_coeff: c_H (default 0.0, no entropy bonus on pi: PPO's MuJoCo setting,
+            Schulman et al. 2017 Sec. 6.1 "we don't use an entropy bonus"; TorchRL's
+            ``ClipPPOLoss`` defaults to 0.01; optionrl takes the literature's value, that of
+            ``algo=ppoc`` and ``algo=ppo``, ``conf/algo/_ppo_base.yaml``).
+        option_entropy_coeff: c_HOmega (default 0.01, optionrl's: a small bonus that keeps
+            pi_Omega from collapsing onto one option early).
+        critic_coeff, termination_coeff, option_policy_coeff: c_Q, c_beta, c_Omega (default
+            1.0 each; c_Q = 1.0 is TorchRL's ``ClipPPOLoss`` default).
+        termination_margin: xi (deliberation cost, Harb et al. 2018; default 0.01).
+        option_policy_steps: ``"switch"`` (default) or ``"all"`` (see module docstring).
+        clip_option_policy: PPO-clip the option-policy ratio (needs ``option_log_prob``;
+            default True).
+        loss_critic_type: ``"smooth_l1"`` (default, TorchRL's PPO default), ``"l2"`` or
+            ``"l1"``.
+        normalize_advantage: standardise A_t over each minibatch (default True: the PPO
+            implementations of the literature standardise, OpenAI baselines over the batch,
+            as the PPOC authors' code, and CleanRL's ``norm_adv`` per minibatch; TorchRL's
+            ``ClipPPOLoss`` defaults to False; optionrl takes the literature's value, per
+            minibatch as TorchRL's rule, that of ``algo=ppoc`` and ``algo=ppo``).
+        state_value: V(s) = E_{pi_Omega} Q (``"policy"``, default) or max_w Q (``"max"``).
+        option_balance_coeff: c_bal of ``loss_option_balance`` (default 0.0: off).
+        termination_objective: ``"advantage"`` (default, Bacon et al. 2017) or
+            ``"diversity"`` (TDEOC, Kamat & Precup 2020).
         gamma, lmbda: not accepted (``TypeError``), as in TorchRL: call
             ``loss.make_value_estimator(gamma=..., lmbda=...)`` to configure the
             :class:`OptionGAE` used when the input has no advantage (default gamma 0.99,
-            lmbda 0.95); built from an agent it honours ``agent.executor``'s stage overrides.
+            lmbda 0.95: Schulman et al. 2017, Table 3, and ``algo=ppoc``); built from an agent
+            it honours ``agent.executor``'s stage overrides.
+
+    The defaults are those of ``optionrl-train algo=ppoc`` (``tests/test_defaults.py``).
 
     Examples:
         >>> import torch
@@ -102,7 +121,7 @@ class PPOCLoss(OptionLossBase):
         option_policy: PolicyOverOptions | None = None,
         critic: CriticPart | None = None,
         clip_epsilon: float = 0.2,
-        entropy_coeff: float = 0.01,
+        entropy_coeff: float = 0.0,
         option_entropy_coeff: float = 0.01,
         critic_coeff: float = 1.0,
         termination_coeff: float = 1.0,
@@ -111,7 +130,7 @@ class PPOCLoss(OptionLossBase):
         option_policy_steps: OptionPolicySteps = "switch",
         clip_option_policy: bool = True,
         loss_critic_type: str = "smooth_l1",
-        normalize_advantage: bool = False,
+        normalize_advantage: bool = True,
         state_value: StateValueMode = "policy",
         option_balance_coeff: float = 0.0,
         termination_objective: TerminationObjective = "advantage",
