@@ -14,9 +14,6 @@ algo:
   lmbda: 0.95
   epochs: 10
   minibatch_size: 256
-  loss:
-    normalize_advantage: true
-    option_entropy_coeff: 0.01
 env:
   num_envs: 8
 collector:
