@@ -68,9 +68,15 @@ OVERLAP_SECTION = "collector_overlap"
 #: Logged metrics that measure the clock, not the run: they differ between two otherwise
 #: identical runs (and between a run and its resumed continuation). Per batch:
 #: ``time/collect_s`` (waiting for the collector's batch), ``time/learn_s`` (advantages and the
-#: epochs of updates), ``frames_per_s`` (the batch's frames over those two); ``wall_time_min``
-#: the run's training clock so far.
-CLOCK_METRICS = ("wall_time_min", "time/collect_s", "time/learn_s", "frames_per_s")
+#: epochs of updates), of which ``time/advantage_s`` the advantages, ``frames_per_s`` (the
+#: batch's frames over collect and learn); ``wall_time_min`` the run's training clock so far.
+CLOCK_METRICS = (
+    "wall_time_min",
+    "time/collect_s",
+    "time/learn_s",
+    "time/advantage_s",
+    "frames_per_s",
+)
 #: What :meth:`Trainer.warm_start` reads of another run's checkpoint.
 WARM_START_SECTIONS = ("model", "compat", "algorithm", "env_task_state")
 
@@ -475,8 +481,10 @@ class Trainer:
         s = self.settings
         if s.torch_threads is not None and torch.get_num_threads() != s.torch_threads:
             torch.set_num_threads(s.torch_threads)
+        started = time.monotonic()
         with torch.no_grad():
             self.algorithm.advantage(batch)
+        advantage_s = time.monotonic() - started
         flat = batch.reshape(-1)
         size = s.minibatch_size or flat.numel()
         params = [p for g in self.optimizer.param_groups for p in g["params"]]
@@ -501,7 +509,7 @@ class Trainer:
         if skipped:
             log.warning("skipped %d minibatch updates with a non-finite loss or gradient", skipped)
         metrics = {f"train/{k}": v / steps for k, v in sums.items()} if steps else {}
-        return metrics | {"train/skipped_updates": float(skipped)}
+        return metrics | {"train/skipped_updates": float(skipped), "time/advantage_s": advantage_s}
 
     def _backward(self, minibatch: TensorDictBase) -> TensorDictBase:
         """The minibatch's loss terms, with the gradient of their total accumulated."""
