@@ -18,6 +18,16 @@ this module's protocols; the built-in parts implement them, and a custom part mu
 ``observations`` is the list ``[td[k] for k in part.observation_keys]``. :func:`check_part` is
 called at construction by the executor, the agent, the estimator and the losses, so that a part
 missing a member fails there with the list of what is missing, not deep inside a rollout.
+
+Your own network inside a built-in part (``examples/recipes/custom_network.py``) needs fewer
+members: :class:`~optionrl.modules.IntraOptionPolicy` ``(net)`` and
+:class:`~optionrl.modules.TerminationHead` ``(net)`` call ``net(*observations, option)`` (the
+observation tensors in the part's key order, the int64 option index last) and read
+``net.n_options`` and ``net.out_dim`` (2 x the action width for a Gaussian policy, the number of
+actions for a categorical one, 1 for the termination's logit);
+:class:`~optionrl.modules.OptionValueCritic` ``(net, n_options)`` and
+:class:`~optionrl.modules.PolicyOverOptions` ``(net, n_options)`` call ``net(*observations)`` ->
+[*B, n_options] (Q values, logits).
 """
 
 from __future__ import annotations
