@@ -199,8 +199,14 @@ def run(
 
     ours(rollout)
     minibatch = rollout.reshape(-1)[:256]
-    ppoc = PPOCLoss(agent)
-    clip = ClipPPOLoss(agent.policy, value_net, functional=False)
+    ppoc = PPOCLoss(agent)  # the CLI's settings: no entropy bonus, normalised advantage
+    clip = ClipPPOLoss(
+        agent.policy,
+        value_net,
+        functional=False,
+        entropy_coeff=ppoc.entropy_coeff,
+        normalize_advantage=ppoc.normalize_advantage,
+    )
     clip_batch = minibatch.clone()
 
     def step(loss_module, data):

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import (
     ProbabilisticTensorDictModule,
     ProbabilisticTensorDictSequential,
@@ -50,6 +51,11 @@ from torchrl.modules import IndependentNormal, NormalParamExtractor, OneHotCateg
 
 from optionrl import keys
 from optionrl.modules.networks import OptionConditionedMLP
+from optionrl.modules.squashed_gaussian import (
+    SquashedGaussianSampler,
+    acting_step_applies,
+    sample_into,
+)
 
 Distribution = Literal[
     "tanh_normal", "normal", "categorical", "one_hot", "multi_categorical", "multi_one_hot"
@@ -377,7 +383,29 @@ class IntraOptionPolicy(ProbabilisticTensorDictSequential):
                 log_prob_key=log_prob_key,
             )
         super().__init__(params_module, dist_module)
+        #: the acting step's draw without a distribution object (``"tanh_normal"`` only)
+        self.sampler = (
+            SquashedGaussianSampler(action_low, action_high)
+            if distribution == "tanh_normal"
+            else None
+        )
         self.distribution = distribution
         self.option_key = option_key
         self.action_key = action_key
+        self.action_log_prob_key = log_prob_key
         self.n_options = net.n_options
+
+    def forward(
+        self,
+        tensordict: TensorDictBase | None = None,
+        tensordict_out: TensorDictBase | None = None,
+        **kwargs: Any,
+    ) -> TensorDictBase:
+        """TorchRL's forward; a RANDOM acting step of ``"tanh_normal"`` draws through
+        :class:`~optionrl.modules.squashed_gaussian.SquashedGaussianSampler` (the same action
+        and log-density for the same draw, without building the distribution)."""
+        if self.sampler is not None and acting_step_applies(tensordict, tensordict_out, kwargs):
+            return sample_into(
+                tensordict, self.module[0], self.sampler, self.action_key, self.action_log_prob_key
+            )
+        return super().forward(tensordict, tensordict_out, **kwargs)

@@ -24,11 +24,12 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequ
 from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.envs import EnvBase
-from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOperator
 from torchrl.objectives import LossModule, ValueEstimators
 
 from optionrl.modules import OptionAgent, OptionFeature, build_option_agent
 from optionrl.modules.intra_option import action_layout, discrete_distribution
+from optionrl.modules.squashed_gaussian import TanhNormalActor
 from optionrl.train.coefficients import LinearSchedule
 
 OPTION_ALGORITHMS = ("ppoc", "oc", "dac", "moc", "ioc", "ioc_oc")
@@ -238,25 +239,24 @@ def build_ppo_algorithm(
             ),
             NormalParamExtractor(),
         )
+        params = TensorDictModule(net, in_keys=obs_keys, out_keys=["loc", "scale"])
         distribution = cfg.get("distribution", "tanh_normal")
         if distribution == "tanh_normal":
-            space = action_spec.space
-            dist_class, dist_kwargs = TanhNormal, {"low": space.low, "high": space.high}
+            actor = TanhNormalActor(params, action_spec)
         elif distribution == "normal":
-            dist_class, dist_kwargs = IndependentNormal, {}
+            actor = ProbabilisticActor(
+                params,
+                in_keys=["loc", "scale"],
+                spec=action_spec,
+                distribution_class=IndependentNormal,
+                distribution_kwargs={},
+                return_log_prob=True,
+            )
         else:
             raise ValueError(
                 f"algo.distribution must be 'tanh_normal' or 'normal' for continuous actions, "
                 f"got {distribution!r}"
             )
-        actor = ProbabilisticActor(
-            TensorDictModule(net, in_keys=obs_keys, out_keys=["loc", "scale"]),
-            in_keys=["loc", "scale"],
-            spec=action_spec,
-            distribution_class=dist_class,
-            distribution_kwargs=dist_kwargs,
-            return_log_prob=True,
-        )
     critic = ValueOperator(
         MLP(in_features=in_dim, out_features=1, num_cells=hidden, activation_class=nn.Tanh),
         in_keys=obs_keys,
