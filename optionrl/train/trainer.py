@@ -241,7 +241,8 @@ class Trainer:
         self.schedule, self.settings, self.logger = schedule, settings, logger
         self.run_dir = Path(run_dir)
         self.config, self.overrides, self.compat = config or {}, overrides, compat or {}
-        self.optimizer = torch.optim.Adam(algorithm.param_groups)
+        # (foreach: one multi-tensor kernel per step, the same numbers as the per-tensor loop)
+        self.optimizer = torch.optim.Adam(algorithm.param_groups, foreach=True)
         self.frames = self.episodes = self.iteration = 0
         self.wall_time = 0.0  # seconds of training over all (resumed) invocations
         self.last_metrics: dict[str, float] = {}
