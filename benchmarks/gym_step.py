@@ -41,7 +41,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from optionrl.apps.experiment import build_experiment
 from optionrl.apps.train import compose_config
-from optionrl.train.trainer import enable_compile, loss_total
+from optionrl.train.learner import loss_total
+from optionrl.train.settings import enable_compile
 
 
 def cpu_us_per_call(calls: dict[str, Callable[[], object]], steps: int, rounds: int) -> dict:

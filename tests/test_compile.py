@@ -10,7 +10,7 @@ from optionrl.apps.experiment import build_experiment
 from optionrl.apps.train import compose_config, run
 from optionrl.modules.networks import OptionEncoding
 from optionrl.train.checkpoint import load_checkpoint
-from optionrl.train.trainer import loss_total
+from optionrl.train.learner import loss_total
 
 OPTION_ALGOS = ("ppoc", "dac", "moc", "ioc")
 

@@ -7,7 +7,8 @@ from torch import nn
 
 from optionrl.stages import Stage, StageSchedule
 from optionrl.train.algorithms import Algorithm
-from optionrl.train.trainer import Trainer, TrainSettings
+from optionrl.train.settings import TrainSettings
+from optionrl.train.trainer import Trainer
 
 
 class PoisonedLoss(nn.Module):

@@ -28,8 +28,9 @@ from optionrl.train.algorithms import (
     check_policy_on_env,
 )
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+from optionrl.train.settings import TrainSettings
 from optionrl.train.task_hooks import restore_task_state
-from optionrl.train.trainer import Trainer, TrainSettings
+from optionrl.train.trainer import Trainer
 
 #: The eval env's seed is the run's seed plus this (its episodes differ from training's).
 EVAL_SEED_OFFSET = 10_000

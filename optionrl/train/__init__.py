@@ -2,7 +2,7 @@
 
 Public API::
 
-    Trainer, TrainSettings, evaluate          # optionrl.train.trainer
+    Trainer, TrainSettings, evaluate          # optionrl.train.trainer, .settings, .evaluation
     Algorithm, build_option_algorithm, build_ppo_algorithm
     save_checkpoint, load_checkpoint, CheckpointError
     episode_stats, option_stats
@@ -15,8 +15,9 @@ from optionrl.train.checkpoint import CheckpointError, load_checkpoint, save_che
 from optionrl.train.diagnostics import episode_stats, option_stats
 from optionrl.train.evaluation import evaluate
 from optionrl.train.loggers import make_logger, read_csv_scalar
+from optionrl.train.settings import TrainSettings
 from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
-from optionrl.train.trainer import Trainer, TrainSettings
+from optionrl.train.trainer import Trainer
 
 __all__ = [
     "Algorithm",

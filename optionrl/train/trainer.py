@@ -11,18 +11,14 @@ its last checkpoint left it; with ``reset_at_each_iter=True`` the continuation i
 
 from __future__ import annotations
 
-import difflib
-import functools
 import json
 import logging
 import signal
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
@@ -40,7 +36,6 @@ from optionrl.train.checkpoint import (
 )
 from optionrl.train.coefficients import apply_coefficient_schedules
 from optionrl.train.collectors import (
-    BACKENDS,
     WORKER_BACKENDS,
     CollectorWorkerDied,
     WorkerHooks,
@@ -49,8 +44,11 @@ from optionrl.train.collectors import (
 from optionrl.train.diagnostics import OptionHealth, episode_stats, option_stats
 from optionrl.train.env_checks import NonFiniteObservation
 from optionrl.train.evaluation import evaluate
+from optionrl.train.learner import Learner
 from optionrl.train.loggers import log_scalars
 from optionrl.train.overlap import OverlappedBatches
+from optionrl.train.progress import progress_postfix, warn_if_not_logged
+from optionrl.train.settings import TrainSettings, enable_compile
 from optionrl.train.signals import GracefulStop, StopNow
 from optionrl.train.task_hooks import (
     collect_task_state,
@@ -96,118 +94,6 @@ class RunAborted(RuntimeError):
 RUN_FAULTS = (NonFiniteObservation, CollectorWorkerDied)
 
 
-@dataclass
-class TrainSettings:
-    """Loop settings (see ``conf/train.yaml``)."""
-
-    total_frames: int
-    frames_per_batch: int
-    epochs: int
-    minibatch_size: int | None
-    max_grad_norm: float | None
-    reset_at_each_iter: bool = False
-    max_iterations: int | None = None
-    max_minutes: float | None = None
-    stop_when: str | None = None
-    checkpoint_every: int = 10
-    keep_every: int | None = None
-    eval_every: int = 10
-    eval_episodes: int = 4
-    eval_max_steps: int = 1000
-    eval_seed: int = 10_000
-    progress_bar: bool = True
-    #: torch's intra-op threads for learning, re-applied before every update (closing a TorchRL
-    #: batched env at the end of collection raises the process's count); None leaves it alone.
-    torch_threads: int | None = None
-    #: ``single``: one collector in this process; ``multi``: ``collector_workers`` processes
-    #: (:mod:`optionrl.train.collectors`), whose env seeds derive from ``seed``; ``ray``: the
-    #: same workers as Ray actors (:mod:`optionrl.train.ray_collector`; the Ray instance is the
-    #: run config's ``collector.ray_address``).
-    collector_backend: str = "single"
-    collector_workers: int = 1
-    #: Collect the next batch while learning this one (``multi``, ``ray``): :mod:`~.overlap`.
-    collector_overlap: bool = False
-    #: ``torch.compile`` the learner's minibatch step (the loss and its backward pass) and,
-    #: with ``collector_backend="single"``, the acting policy (TorchRL's ``compile_policy``);
-    #: see :func:`enable_compile`.
-    compile: bool = False
-    seed: int = 0
-    #: ``(num_envs, seed) -> env`` building one worker's env (needed by ``multi`` and ``ray``;
-    #: set by ``optionrl.apps.experiment.build_experiment``).
-    worker_env: Callable[[int, int], EnvBase] | None = field(default=None, repr=False)
-
-    def __post_init__(self) -> None:
-        for name in ("total_frames", "frames_per_batch", "epochs", "checkpoint_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.collector_backend not in BACKENDS:
-            raise ValueError(
-                f"collector.backend must be one of {BACKENDS}, got {self.collector_backend!r}"
-            )
-        if self.collector_workers < 1:
-            raise ValueError(f"collector.workers must be >= 1, got {self.collector_workers}")
-        if self.collector_overlap and self.collector_backend not in WORKER_BACKENDS:
-            raise ValueError(
-                "collector.overlap=true needs collector.backend=multi or ray (collection on "
-                f"worker processes), got collector.backend={self.collector_backend}; set "
-                "collector.backend=multi or collector.overlap=false"
-            )
-        if self.max_minutes is not None and self.max_minutes <= 0:
-            raise ValueError(f"max_minutes must be > 0 or null, got {self.max_minutes}")
-        if self.minibatch_size is not None and self.minibatch_size < 1:
-            raise ValueError(f"minibatch_size must be >= 1 or null, got {self.minibatch_size}")
-
-
-def enable_compile() -> bool:
-    """Prepare ``torch.compile`` for training (returns True, TorchRL's ``compile_policy`` flag).
-
-    Sets inductor's ``fallback_random``: compiled sampling (actions, options, terminations)
-    then draws from torch's own generator exactly as eager code does, so a compiled run takes
-    the same random numbers as an eager one and its checkpointed RNG state resumes it; compiled
-    and eager runs then differ by floating-point rounding only (fused kernels sum in another
-    order), not bit for bit.
-    """
-    import torch._inductor.config as inductor  # (loads the compiler only when asked for)
-
-    inductor.fallback_random = True
-    return True
-
-
-def warn_if_not_logged(name: str | None, metrics: dict[str, float]) -> None:
-    """Warn (once, after the first iteration) when the ``stop_when`` metric was not logged: a
-    typo would otherwise let the run go on to ``total_frames`` silently."""
-    if name is None or name in metrics:
-        return
-    close = difflib.get_close_matches(name, list(metrics), n=3)
-    hint = f"did you mean {close}?" if close else f"logged: {sorted(metrics)}"
-    log.warning(
-        "stop_when=%r was not logged in the first iteration, so the run stops on it only if it "
-        "appears later; %s",
-        name,
-        hint,
-    )
-
-
-def progress_postfix(
-    metrics: dict[str, float], stage: str, shown: dict[str, str]
-) -> dict[str, str]:
-    """The progress bar's fields: the return of the last batch in which episodes finished (a
-    batch where none did keeps the previous value instead of showing nan), the task level when
-    the env logs one, and the stage. ``shown`` carries the values across iterations."""
-    value = metrics.get("episode_return", float("nan"))
-    if value == value:  # not NaN: some episode finished in this batch
-        shown["ret"] = f"{value:.3g}"
-    if "task_level" in metrics:
-        shown["level"] = f"{metrics['task_level']:.0f}"
-    level = {"level": shown["level"]} if "level" in shown else {}
-    return {"ret": shown.get("ret", "-"), **level, "stage": stage}
-
-
-def loss_total(loss_td: TensorDictBase) -> torch.Tensor:
-    """Sum of every ``loss_*`` entry (the contract's convention)."""
-    return sum(v for k, v in loss_td.items() if k.startswith("loss_"))
-
-
 class Trainer:
     """Owns the optimiser, counters and schedule of one run; see :meth:`train`."""
 
@@ -241,8 +127,8 @@ class Trainer:
         self.schedule, self.settings, self.logger = schedule, settings, logger
         self.run_dir = Path(run_dir)
         self.config, self.overrides, self.compat = config or {}, overrides, compat or {}
-        # (foreach: one multi-tensor kernel per step, the same numbers as the per-tensor loop)
-        self.optimizer = torch.optim.Adam(algorithm.param_groups, foreach=True)
+        self.learner = Learner(algorithm, settings)
+        self.optimizer = self.learner.optimizer
         self.frames = self.episodes = self.iteration = 0
         self.wall_time = 0.0  # seconds of training over all (resumed) invocations
         self.last_metrics: dict[str, float] = {}
@@ -478,53 +364,8 @@ class Trainer:
         self._in_flight = record
 
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
-        """Advantages on the batch, then ``epochs`` passes of shuffled minibatches."""
-        s = self.settings
-        if s.torch_threads is not None and torch.get_num_threads() != s.torch_threads:
-            torch.set_num_threads(s.torch_threads)
-        started = time.monotonic()
-        with torch.no_grad():
-            self.algorithm.advantage(batch)
-        advantage_s = time.monotonic() - started
-        flat = batch.reshape(-1)
-        size = s.minibatch_size or flat.numel()
-        params = [p for g in self.optimizer.param_groups for p in g["params"]]
-        sums: dict[str, float] = {}
-        steps = skipped = 0
-        for _ in range(s.epochs):
-            for index in torch.randperm(flat.numel()).split(size):
-                self.optimizer.zero_grad(set_to_none=True)
-                loss_td = self._minibatch_step(flat[index])
-                max_norm = s.max_grad_norm if s.max_grad_norm is not None else float("inf")
-                grad_norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
-                if not torch.isfinite(grad_norm):
-                    # a NaN/Inf loss or gradient (e.g. from a diverged simulation) must never
-                    # reach the weights or Adam's moments: drop this minibatch's update
-                    skipped += 1
-                    continue
-                self.optimizer.step()
-                for key, value in loss_td.items():
-                    if value.numel() == 1:
-                        sums[key] = sums.get(key, 0.0) + value.detach().item()
-                steps += 1
-        if skipped:
-            log.warning("skipped %d minibatch updates with a non-finite loss or gradient", skipped)
-        metrics = {f"train/{k}": v / steps for k, v in sums.items()} if steps else {}
-        return metrics | {"train/skipped_updates": float(skipped), "time/advantage_s": advantage_s}
-
-    def _backward(self, minibatch: TensorDictBase) -> TensorDictBase:
-        """The minibatch's loss terms, with the gradient of their total accumulated."""
-        loss_td = self.algorithm.loss(minibatch)
-        loss_total(loss_td).backward()
-        return loss_td.detach()
-
-    @functools.cached_property
-    def _minibatch_step(self) -> Callable[[TensorDictBase], TensorDictBase]:
-        """:meth:`_backward`, compiled with ``settings.compile`` (built on first use)."""
-        if not self.settings.compile:
-            return self._backward
-        enable_compile()
-        return torch.compile(self._backward)
+        """One batch's updates (:meth:`Learner.learn <optionrl.train.learner.Learner.learn>`)."""
+        return self.learner.learn(batch)
 
     def batch_metrics(self, batch: TensorDictBase) -> dict[str, float]:
         """Episode stats, option diagnostics and env task metrics of one batch."""
