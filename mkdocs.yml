@@ -5,15 +5,10 @@ site_name: optionrl
 docs_dir: docs/reference
 site_dir: outputs/site
 strict: true
-# The prose pages in the nav (recipes.md: a link to docs/recipes.md) are written for GitHub and
-# link repository files (examples/...) that the site does not hold; tests/test_recipes.py checks
-# that those links resolve in the repository.
-validation:
-  links:
-    not_found: info
+# The prose pages (docs/*.md, docs/recipes.md among them) link repository files and are read on
+# GitHub; the site holds the reference only, so every link in it must resolve (strict).
 nav:
   - Reference: index.md
-  - Recipes: recipes.md # docs/recipes.md (a link: the page is read on GitHub too)
 plugins:
   - search
   - mkdocstrings:

@@ -1,0 +1,54 @@
+"""examples/four_rooms_termination.py: the hallway region by hand, the maps of a known head, and
+the quick run's figure and metrics."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "four_rooms_termination.py"
+
+
+@pytest.fixture(scope="module")
+def example():
+    if str(EXAMPLE.parent) not in sys.path:  # the examples import their shared _common
+        sys.path.insert(0, str(EXAMPLE.parent))
+    spec = importlib.util.spec_from_file_location("four_rooms_termination_example", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_four_doorways_of_the_layout(example):
+    doorways, region = example.hallway_region()
+    # read off LAYOUT: the gaps in the inner walls (row, col)
+    assert sorted(zip(*np.nonzero(doorways), strict=True)) == [(3, 6), (6, 2), (7, 9), (10, 6)]
+    # each doorway has exactly two open neighbours, one in each room it joins
+    assert int(region.sum()) == 4 * 3
+
+
+def test_hallway_means_by_hand(example):
+    _, region = example.hallway_region()
+    open_mask = example.parse_layout()[0].numpy()
+    maps = np.where(open_mask, 0.1, np.nan)[None].repeat(2, 0)
+    maps[1][region] = 0.9
+    means = example.hallway_means(maps)
+    assert means[0] == pytest.approx({"hallway_region": 0.1, "other_cells": 0.1})
+    assert means[1] == pytest.approx({"hallway_region": 0.9, "other_cells": 0.1})
+
+
+def test_quick_run_writes_maps_and_verdicts(example, tmp_path):
+    metrics = example.main(["--quick", "--out", str(tmp_path), "--seeds", "0"])
+    out = tmp_path / "oc"
+    assert (out / "termination_maps.png").stat().st_size > 10_000
+    assert json.loads((out / "metrics.json").read_text()) == metrics
+    per_option = metrics["seeds"]["0"]["per_option"]
+    assert len(per_option) == 4  # four_rooms_oc's options
+    for means in per_option:
+        assert 0.0 < means["hallway_region"] < 1.0 and 0.0 < means["other_cells"] < 1.0
+    verdict = any(m["hallway_region"] > m["other_cells"] for m in per_option)
+    assert metrics["seeds"]["0"]["concentrates_near_hallways"] == verdict
+    assert metrics["seeds_concentrating"] == f"{int(verdict)} of 1"
