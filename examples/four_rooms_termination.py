@@ -3,7 +3,7 @@ Fig. 3), and the hallway rule of docs/option_health.md.
 
 Trains ``experiment=four_rooms_oc`` (4 options; ``--overrides`` adds an arm's settings) for each
 of ``--seeds`` with the budget of ``examples/four_rooms.py`` (the goal moves after
-``--goal-change-every`` episodes), in ``--out/<arm>/seed=<s>`` (an existing run there is
+``--goal-change-every`` episodes), in ``--root/<arm>/seed=<s>`` (an existing run there is
 continued, ``resume=auto``), then reads beta(s, w) of the last checkpoint at every open cell s
 (the tabular one-hot observation) for every option w. Writes into ``--out/<arm>``:
 
@@ -14,7 +14,8 @@ continued, ``resume=auto``), then reads beta(s, w) of the last checkpoint at eve
   verdict per seed: termination *concentrates near the hallways* if, for at least one option,
   the region's mean exceeds the other cells' mean (docs/option_health.md, decision rules).
 
-    python examples/four_rooms_termination.py --out docs/figures/option_health/four_rooms
+    python examples/four_rooms_termination.py --root outputs/four_rooms_termination \
+        --out docs/figures/option_health/four_rooms
     python examples/four_rooms_termination.py --quick    # seconds, for tests
 """
 
@@ -115,7 +116,8 @@ def plot_maps(per_seed: dict[int, np.ndarray], path: Path, title: str) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("outputs/four_rooms_termination"))
+    parser.add_argument("--root", type=Path, default=Path("outputs/four_rooms_termination"))
+    parser.add_argument("--out", type=Path, help="figure and metrics (default: --root)")
     parser.add_argument("--arm", default="oc", help="name of the arm (its folder under --out)")
     parser.add_argument("--overrides", nargs="*", default=[], help="the arm's CLI overrides")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -126,11 +128,11 @@ def main(argv: list[str] | None = None) -> dict:
     frames, change, max_steps = args.frames, args.goal_change_every, 500
     if args.quick:
         frames, change, max_steps = 1024, 10, 100
-    out = args.out / args.arm
+    out = (args.out or args.root) / args.arm
     per_seed: dict[int, np.ndarray] = {}
     metrics: dict = {"arm": args.arm, "overrides": args.overrides, "frames": frames, "seeds": {}}
     for seed in args.seeds:
-        run_dir = out / f"seed={seed}"
+        run_dir = args.root / args.arm / f"seed={seed}"
         cfg = compose_config(
             [
                 f"experiment={EXPERIMENT}",

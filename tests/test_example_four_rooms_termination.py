@@ -41,8 +41,11 @@ def test_hallway_means_by_hand(example):
 
 
 def test_quick_run_writes_maps_and_verdicts(example, tmp_path):
-    metrics = example.main(["--quick", "--out", str(tmp_path), "--seeds", "0"])
+    metrics = example.main(
+        ["--quick", "--root", str(tmp_path / "runs"), "--out", str(tmp_path), "--seeds", "0"]
+    )
     out = tmp_path / "oc"
+    assert (tmp_path / "runs" / "oc" / "seed=0" / "checkpoints" / "last.pt").is_file()
     assert (out / "termination_maps.png").stat().st_size > 10_000
     assert json.loads((out / "metrics.json").read_text()) == metrics
     per_option = metrics["seeds"]["0"]["per_option"]
