@@ -10,9 +10,10 @@ continued, ``resume=auto``), then reads beta(s, w) of the last checkpoint at eve
 - ``termination_maps.png``: one row per seed, one panel per option, beta(s, w) on the grid
   (walls blank), the hallway cells outlined;
 - ``metrics.json``: per seed and option the mean beta over the *hallway region* (the four
-  doorway cells and their open neighbours) and over the other open cells, and the rule's
-  verdict per seed: termination *concentrates near the hallways* if, for at least one option,
-  the region's mean exceeds the other cells' mean (docs/option_health.md, decision rules).
+  doorway cells and their open neighbours) and over the other open cells, the largest gap
+  (region - other) over the options, and the rule's verdict per seed: termination
+  *concentrates near the hallways* if, for at least one option, the region's mean exceeds the
+  other cells' mean by at least :data:`HALLWAY_MARGIN` (docs/option_health.md, decision rules).
 
     python examples/four_rooms_termination.py --root outputs/four_rooms_termination \
         --out docs/figures/option_health/four_rooms
@@ -39,6 +40,9 @@ from optionrl.apps.train import compose_config, run
 from optionrl_envs.four_rooms import LAYOUT, parse_layout
 
 EXPERIMENT = "four_rooms_oc"
+#: The rule's margin (docs/option_health.md, changed 2026-12-25): the hallway region's mean beta
+#: must exceed the other cells' by at least this much for at least one option.
+HALLWAY_MARGIN = 0.1
 
 
 def hallway_region(layout: str = LAYOUT) -> tuple[np.ndarray, np.ndarray]:
@@ -93,9 +97,16 @@ def plot_maps(per_seed: dict[int, np.ndarray], path: Path, title: str) -> None:
     doorways, _ = hallway_region()
     seeds = sorted(per_seed)
     n_options = per_seed[seeds[0]].shape[0]
-    fig, axes = plt.subplots(
-        len(seeds), n_options, figsize=(2.4 * n_options, 2.4 * len(seeds)), squeeze=False
+    fig, grid = plt.subplots(
+        len(seeds),
+        n_options + 1,  # (the last column holds the colour bar)
+        figsize=(2.4 * n_options + 0.8, 2.4 * len(seeds)),
+        squeeze=False,
+        gridspec_kw={"width_ratios": [1.0] * n_options + [0.08]},
     )
+    axes = [row[:n_options] for row in grid]
+    for row in grid[1:]:
+        row[n_options].axis("off")
     image = None
     for row, seed in enumerate(seeds):
         for w in range(n_options):
@@ -109,7 +120,7 @@ def plot_maps(per_seed: dict[int, np.ndarray], path: Path, title: str) -> None:
                 ax.set_title(f"option {w}", fontsize=9)
             if w == 0:
                 ax.set_ylabel(f"seed {seed}", fontsize=9)
-    fig.colorbar(image, ax=axes, shrink=0.8, label="termination probability beta(s, w)")
+    fig.colorbar(image, cax=grid[0][n_options], label="beta(s, w)")
     fig.suptitle(title, fontsize=10)
     save_figure(fig, path)
 
@@ -149,11 +160,11 @@ def main(argv: list[str] | None = None) -> dict:
         run(cfg)
         per_seed[seed] = termination_maps(run_dir / "checkpoints" / "last.pt")
         means = hallway_means(per_seed[seed])
+        margin = max(m["hallway_region"] - m["other_cells"] for m in means)
         metrics["seeds"][str(seed)] = {
             "per_option": means,
-            "concentrates_near_hallways": any(
-                m["hallway_region"] > m["other_cells"] for m in means
-            ),
+            "largest_margin": margin,
+            "concentrates_near_hallways": margin >= HALLWAY_MARGIN,
         }
     concentrated = [v["concentrates_near_hallways"] for v in metrics["seeds"].values()]
     metrics["seeds_concentrating"] = f"{sum(concentrated)} of {len(concentrated)}"

@@ -52,6 +52,8 @@ def test_quick_run_writes_maps_and_verdicts(example, tmp_path):
     assert len(per_option) == 4  # four_rooms_oc's options
     for means in per_option:
         assert 0.0 < means["hallway_region"] < 1.0 and 0.0 < means["other_cells"] < 1.0
-    verdict = any(m["hallway_region"] > m["other_cells"] for m in per_option)
+    margin = max(m["hallway_region"] - m["other_cells"] for m in per_option)
+    assert metrics["seeds"]["0"]["largest_margin"] == pytest.approx(margin)
+    verdict = margin >= example.HALLWAY_MARGIN
     assert metrics["seeds"]["0"]["concentrates_near_hallways"] == verdict
     assert metrics["seeds_concentrating"] == f"{int(verdict)} of 1"
