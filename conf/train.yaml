@@ -90,13 +90,7 @@ hydra:
   job:
     config:
       override_dirname:
-        # settings a resume may change stay out of the job's directory name, so re-issuing a
-        # sweep with resume=auto (and a larger total_frames, ...) finds each job's checkpoint
-        # (init.checkpoint too: a path would nest the job's directory; the resume check
-        # refuses a job directory whose run started from another checkpoint)
-        exclude_keys: [run_dir, resume, init.checkpoint, total_frames, max_minutes,
-          max_iterations, stop_when,
-          collector.ray_address,
-          progress_bar, torch_threads, compile, trusted_targets, trust_checkpoint, env.factory.physics_threads, eval.every,
-          eval.episodes,
-          eval.max_steps, checkpoint.every, checkpoint.keep_every, logger]
+        # the keys a resume may change (and init.checkpoint) stay out of the job's directory
+        # name, so re-issuing a sweep with resume=auto finds each job's checkpoint: one list,
+        # derived from RESUME_MAY_CHANGE (optionrl/apps/resume.py, sweep_dirname_excluded)
+        exclude_keys: ${optionrl_sweep_dirname_excluded:}

@@ -4,6 +4,7 @@ iteration exactly once after a crash."""
 
 import csv
 import shutil
+from pathlib import Path
 
 import pytest
 import yaml
@@ -173,3 +174,20 @@ def test_saved_value_appends_replay_as_add_or_override():
     assert (
         cfg.env.factory.snake.fill_rate == 3.5 and cfg.stage.stages[0].until.task_passed_final == 1
     )
+
+
+def test_sweep_directory_names_leave_out_exactly_what_a_resume_may_change():
+    from omegaconf import OmegaConf
+
+    from optionrl.apps.resume import SWEEP_EXCLUSIONS_RESOLVER, sweep_dirname_excluded
+
+    train_yaml = OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / "train.yaml")
+    node = train_yaml.hydra.job.config.override_dirname
+    # one list: the yaml names the resolver, not the keys
+    assert OmegaConf.to_container(node)["exclude_keys"] == f"${{{SWEEP_EXCLUSIONS_RESOLVER}:}}"
+    excluded = list(node.exclude_keys)
+    assert excluded == sweep_dirname_excluded()
+    for key in RESUME_MAY_CHANGE:  # each key, or every field of a section, is left out
+        assert key in excluded or any(k.startswith(f"{key}.") for k in excluded), key
+    assert {"checkpoint.every", "checkpoint.keep_every", "init.checkpoint"} <= set(excluded)
+    assert "seed" not in excluded and "algo.lr" not in excluded

@@ -22,6 +22,8 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from omegaconf import OmegaConf
+
 from optionrl.train.checkpoint import CheckpointError
 
 #: Settings of one invocation: a resume never inherits them from the saved command line (a
@@ -57,6 +59,41 @@ RESUME_MAY_CHANGE = (
 )
 #: Keys under which a resume may add (never change) entries: extending the stage schedule.
 RESUME_MAY_ADD = ("stage.stages",)
+#: The resolver conf/train.yaml names Hydra's sweep directory exclusions by.
+SWEEP_EXCLUSIONS_RESOLVER = "optionrl_sweep_dirname_excluded"
+
+
+def sweep_dirname_excluded() -> list[str]:
+    """The keys a sweep job's directory name leaves out (Hydra's
+    ``hydra.job.config.override_dirname.exclude_keys``, conf/train.yaml): every key a resume may
+    change, so re-issuing a sweep with ``resume=auto`` and a larger ``total_frames`` (or another
+    logger, thread count, ...) finds each job's checkpoint; plus ``init.checkpoint``, whose path
+    would nest the job's directory (the resume check refuses a job directory whose run started
+    from another checkpoint). Hydra matches an override's key exactly, so a section of the
+    schema (``checkpoint``) is spelt out as its fields (``checkpoint.every``, ...); ``logger``
+    is also a config group (``logger=csv``) and is named as such too."""
+    from dataclasses import fields, is_dataclass
+
+    from optionrl.apps.schema import TrainConfig
+
+    sections = {
+        f.name: f.default_factory for f in fields(TrainConfig) if callable(f.default_factory)
+    }
+    keys = []
+    for key in RESUME_MAY_CHANGE:
+        section = sections.get(key)
+        if section is not None and is_dataclass(section):
+            if key == "logger":
+                keys.append(key)
+            keys += [f"{key}.{f.name}" for f in fields(section)]
+        else:
+            keys.append(key)
+    return [*keys, "init.checkpoint"]
+
+
+OmegaConf.register_new_resolver(
+    SWEEP_EXCLUSIONS_RESOLVER, sweep_dirname_excluded, replace=True, use_cache=False
+)
 MISSING = object()
 
 
