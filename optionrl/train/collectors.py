@@ -67,6 +67,7 @@ from optionrl.train.signals import STOP_SIGNALS
 from optionrl.train.task_hooks import (
     collect_task_state,
     hook_metrics,
+    merge_task_metrics,
     restore_task_state,
 )
 
@@ -269,10 +270,7 @@ class WorkerHooks:
         for worker in self.map_fn("hook_metrics"):
             for name, v in worker.items():
                 values.setdefault(name, []).extend(v)
-        for key in batch.keys(include_nested=True, leaves_only=True):
-            if isinstance(key, tuple) and key[0] == "next" and key[-1].startswith("task_"):
-                values.setdefault(key[-1], []).append(batch.get(key).float().mean().item())
-        return {name: sum(v) / len(v) for name, v in values.items()}
+        return merge_task_metrics(values, batch)
 
     def shutdown(self, *args: Any, read_state: bool = True, **kwargs: Any) -> None:
         """Read the workers' state one last time (for the final checkpoint; not without

@@ -69,7 +69,16 @@ def hook_metrics(env: EnvBase) -> dict[str, list[float]]:
 
 def task_metrics(env: EnvBase, batch: TensorDictBase | None = None) -> dict[str, float]:
     """Scalars from ``metrics()`` hooks (mean over sub-envs) and ``task_*`` batch entries."""
-    values = hook_metrics(env)
+    return merge_task_metrics(hook_metrics(env), batch)
+
+
+def merge_task_metrics(
+    hook_values: dict[str, list[float]], batch: TensorDictBase | None = None
+) -> dict[str, float]:
+    """The logged task metrics: each hook metric's mean over its owners (``hook_values``, from
+    one env's :func:`hook_metrics` or several workers' pooled), and the batch mean of each
+    ``("next", ..., "task_*")`` entry of ``batch``; a name in both is averaged over both."""
+    values = {name: list(v) for name, v in hook_values.items()}
     if batch is not None:
         for key in batch.keys(include_nested=True, leaves_only=True):
             if isinstance(key, tuple) and key[0] == "next" and key[-1].startswith("task_"):
