@@ -2,26 +2,18 @@
 with an injected fitness, and the snake rollout measurements."""
 
 import dataclasses
-import importlib.util
 import itertools
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from example_loader import load_example
 
 from optionrl_envs.cpg import TABLE_I, MatsuokaParams
-
-SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "tune_cpg.py"
 
 
 @pytest.fixture(scope="module")
 def tune_cpg():
-    spec = importlib.util.spec_from_file_location("tune_cpg", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["tune_cpg"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_example("tune_cpg.py")
 
 
 def test_fitness_formula_by_hand(tune_cpg) -> None:

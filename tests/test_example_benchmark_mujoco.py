@@ -1,7 +1,6 @@
 """examples/benchmark_mujoco.py: the bootstrap interval, the report on synthetic csv logs (hand-
 computed final returns, complete and incomplete runs kept apart) and the --quick end-to-end run."""
 
-import importlib.util
 import json
 import math
 import os
@@ -13,25 +12,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from example_loader import load_example
 from fake_runs import write_checkpoint, write_scalar
 
 from optionrl.apps.train import compose_config
 from optionrl.train.checkpoint import load_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
-EXAMPLE = REPO / "examples" / "benchmark_mujoco.py"
 ALGOS = ("ppo", "ppoc", "dac")
-
-
-def load_example():
-    """The example as a module (it imports its shared ``_common`` from ``examples/``)."""
-    if str(EXAMPLE.parent) not in sys.path:
-        sys.path.insert(0, str(EXAMPLE.parent))
-    spec = importlib.util.spec_from_file_location("benchmark_mujoco_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
 
 
 def _write_run(run: Path, wall: list[tuple[int, float]], returns: list[tuple[int, float]]) -> None:
@@ -42,7 +30,7 @@ def _write_run(run: Path, wall: list[tuple[int, float]], returns: list[tuple[int
 
 
 def test_bootstrap_interval_hand_checkable_cases():
-    bootstrap_ci = load_example().bootstrap_ci
+    bootstrap_ci = load_example("benchmark_mujoco.py").bootstrap_ci
     # all seeds equal: every resample mean is that value
     assert bootstrap_ci([3.5, 3.5, 3.5]) == (3.5, 3.5)
     assert bootstrap_ci([7.0]) == (7.0, 7.0)
@@ -164,7 +152,7 @@ def test_report_on_synthetic_logs(tmp_path):
         "Hopper-v5/ppoc/seed=0.json",
     ]
     # the run directories gone (a fresh machine), the records alone give the same results
-    example = load_example()
+    example = load_example("benchmark_mujoco.py")
     again = example.report(tmp_path / "gone", out, 1000, {"HalfCheetahBackward-v5": 300})
     assert list(again) == ["Hopper-v5", "HalfCheetahBackward-v5"]  # Walker2d never finished
     kept_ppo = again["Hopper-v5"]["ppo"]
@@ -180,7 +168,7 @@ def test_report_on_synthetic_logs(tmp_path):
 
 def test_options_cell_shows_a_statistic_no_seed_logged_as_a_dash():
     # (records written before the run length was logged: null in metrics.json)
-    cell = load_example().options_cell
+    cell = load_example("benchmark_mujoco.py").options_cell
     options = {
         "top_share": [1.0, 0.9],
         "effective_options": [1.0, 1.5],
@@ -197,13 +185,15 @@ def test_report_refuses_logs_of_two_attempts(tmp_path):
     run = tmp_path / "Hopper-v5" / "ppo" / "seed=0"
     _write_run(run, [(500, 1.0), (1000, 2.0), (500, 0.9)], [(500, 1.0)])
     with pytest.raises(SystemExit, match="do not increase"):
-        load_example().main(["report", "--root", str(tmp_path), "--frames", "1000"])
+        load_example("benchmark_mujoco.py").main(
+            ["report", "--root", str(tmp_path), "--frames", "1000"]
+        )
 
 
 def test_each_transfer_run_continues_its_source_after_it(tmp_path):
     """Seed-major jobs; the backward run of (algo, seed) waits for that forward run and starts
     from its last checkpoint on the same env with the reward reversed."""
-    bench = load_example()
+    bench = load_example("benchmark_mujoco.py")
     (transfer,) = bench.TRANSFERS
     queue = bench.benchmark_jobs(
         tmp_path,
@@ -267,7 +257,7 @@ def test_the_queue_starts_a_job_once_the_runs_it_waits_for_are_complete(
 @pytest.mark.slow
 def test_no_job_starts_after_a_stop_signal(tmp_path, monkeypatch):
     """A Ctrl-C while the first job runs: that job is waited for, the queued ones never start."""
-    bench = load_example()
+    bench = load_example("benchmark_mujoco.py")
     started = []
 
     def fake_launch(job, overrides, log_name):

@@ -1,25 +1,16 @@
 """examples/four_rooms_termination.py: the hallway region by hand, the maps of a known head, and
 the quick run's figure and metrics."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "four_rooms_termination.py"
+from example_loader import load_example
 
 
 @pytest.fixture(scope="module")
 def example():
-    if str(EXAMPLE.parent) not in sys.path:  # the examples import their shared _common
-        sys.path.insert(0, str(EXAMPLE.parent))
-    spec = importlib.util.spec_from_file_location("four_rooms_termination_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("four_rooms_termination.py")
 
 
 def test_the_four_doorways_of_the_layout(example):

@@ -1,29 +1,18 @@
 """examples/four_rooms.py: the quick run writes its figure and metrics; option-critic learns."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
+from example_loader import load_example
 
 from optionrl.apps.train import compose_config, run
 from optionrl.train.loggers import read_csv_scalar
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "four_rooms.py"
-
-
-def load_example():
-    if str(EXAMPLE.parent) not in sys.path:  # the examples import their shared _common
-        sys.path.insert(0, str(EXAMPLE.parent))
-    spec = importlib.util.spec_from_file_location("four_rooms_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 def test_quick_run_writes_png_and_metrics(tmp_path):
-    metrics = load_example().main(["--quick", "--out", str(tmp_path), "--seeds", "0", "1"])
+    metrics = load_example("four_rooms.py").main(
+        ["--quick", "--out", str(tmp_path), "--seeds", "0", "1"]
+    )
     assert (tmp_path / "four_rooms.png").stat().st_size > 10_000
     written = json.loads((tmp_path / "metrics.json").read_text())
     assert written == metrics and written["seeds"] == [0, 1]

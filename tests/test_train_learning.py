@@ -4,25 +4,17 @@ Measured with ``python examples/pendulum.py --frames 100000`` (seed 0): see docs
 the report; the quick test only checks that the example runs end to end.
 """
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
+from example_loader import load_example
 
 from optionrl.apps.train import compose_config, run
 from optionrl.train.loggers import read_csv_scalar
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "pendulum.py"
-
 
 def test_pendulum_example_quick(tmp_path):
-    if str(EXAMPLE.parent) not in sys.path:  # the examples import their shared _common
-        sys.path.insert(0, str(EXAMPLE.parent))
-    spec = importlib.util.spec_from_file_location("pendulum_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_example("pendulum.py")
     metrics = module.main(["--quick", "--out", str(tmp_path)])
     assert json.loads((tmp_path / "metrics.json").read_text()) == metrics
     assert (tmp_path / "pendulum.png").is_file()

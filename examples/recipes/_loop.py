@@ -25,10 +25,14 @@ from optionrl.objectives.base import OptionLossBase
 BatchHook = Callable[[int, TensorDictBase], None]
 
 
-def option_env(env: gym.Env, n_options: int, max_steps: int) -> EnvBase:
+def option_env(env: gym.Env, n_options: int, max_steps: int, seed: int | None = None) -> EnvBase:
     """A Gymnasium env as TorchRL's ``GymWrapper`` sees it, cast for float32 networks
     (``prepare_env``), with episode statistics (``StepCounter``, ``RewardSum``) and the option
-    state (``make_option_transforms``: ``is_init`` and ``prev_option``)."""
+    state (``make_option_transforms``: ``is_init`` and ``prev_option``). With ``seed``, torch's
+    generator and the env are seeded first (a reproducible recipe)."""
+    if seed is not None:
+        torch.manual_seed(seed)
+        env.reset(seed=seed)
     torchrl_env = prepare_env(GymWrapper(env)).append_transform(StepCounter(max_steps))
     torchrl_env.append_transform(RewardSum())
     return torchrl_env.append_transform(make_option_transforms(n_options))

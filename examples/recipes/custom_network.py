@@ -91,10 +91,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, object]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 batches instead of 8")
     args = parser.parse_args(argv)
-    torch.manual_seed(0)
-    gym_env = FollowCue()
-    gym_env.reset(seed=0)
-    env = option_env(gym_env, N_OPTIONS, EPISODE_STEPS)
+    env = option_env(FollowCue(), N_OPTIONS, EPISODE_STEPS, seed=0)
     agent = custom_agent(obs_dim=1, action_dim=1)
     networks = {name: agent.part(name) for name in ("intra_option_policy", "termination", "critic")}
     before = {name: parameters(net) for name, net in networks.items()}

@@ -101,10 +101,7 @@ def settings(
 
 def from_python(batches: int, frames_per_batch: int = 256) -> dict[str, Any]:
     """Train on ``FollowCue`` with every regulariser on; the settings and per-batch records."""
-    torch.manual_seed(0)
-    gym_env = FollowCue()
-    gym_env.reset(seed=0)
-    env = option_env(gym_env, N_OPTIONS, EPISODE_STEPS)
+    env = option_env(FollowCue(), N_OPTIONS, EPISODE_STEPS, seed=0)
     agent = build_option_agent(
         env.observation_spec, env.action_spec_unbatched, N_OPTIONS, hidden=(32,)
     )

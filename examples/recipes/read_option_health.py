@@ -26,7 +26,6 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
-import torch
 from _loop import option_env, train_ppoc
 from own_env import EPISODE_STEPS, MatchSign
 
@@ -42,10 +41,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 batches instead of 8")
     args = parser.parse_args(argv)
-    torch.manual_seed(0)
-    gym_env = MatchSign()
-    gym_env.reset(seed=0)
-    env = option_env(gym_env, N_OPTIONS, EPISODE_STEPS)
+    env = option_env(MatchSign(), N_OPTIONS, EPISODE_STEPS, seed=0)
     agent = build_option_agent(
         env.observation_spec, env.action_spec_unbatched, N_OPTIONS, hidden=(32,)
     )
