@@ -1,0 +1,10 @@
+- experiment=mujoco_ppoc
+- env.factory.env_name=Walker2d-v5
+- +algo.loss.option_balance_coeff=0.1
+- seed=0
+- total_frames=300000
+- run_dir='outputs/option_health/screen/Walker2d-v5/balance/seed=0'
+- resume=auto
+- progress_bar=false
+- compile=true
+- max_minutes=9.7

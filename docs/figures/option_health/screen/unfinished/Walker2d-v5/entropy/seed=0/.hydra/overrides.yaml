@@ -1,0 +1,11 @@
+- experiment=mujoco_ppoc
+- env.factory.env_name=Walker2d-v5
+- 'algo.coefficient_schedule={option_entropy_coeff: {start: 0.1, end: 0.01, frames:
+  150000}}'
+- seed=0
+- total_frames=300000
+- run_dir='outputs/option_health/screen/Walker2d-v5/entropy/seed=0'
+- resume=auto
+- progress_bar=false
+- compile=true
+- max_minutes=14.5
