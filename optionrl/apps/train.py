@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import random
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,6 +43,7 @@ from optionrl.apps.schema import ConfigError, check_budget, check_ranges, regist
 from optionrl.apps.trust import check_trusted_config, check_trusted_overrides, config_targets
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.loggers import make_logger
+from optionrl.train.signals import STOP_SIGNALS
 from optionrl.train.trainer import CHECKPOINT_SECTIONS, WARM_START_SECTIONS, RunAborted
 
 CONFIG_MODULE = "optionrl.conf"
@@ -166,7 +168,9 @@ def main(cfg: DictConfig) -> float:
 
     Exit codes: 1 for bad input and for a run that ended early by a fault
     (:class:`~optionrl.train.trainer.RunAborted`), ``128 + signum`` after a stop signal (also
-    when a second one stopped the run at once); each with its message and no traceback."""
+    when a second one stopped the run at once, and 130 for a Ctrl-C while the run is being
+    built); each with its message and no traceback. Once a stopped run has returned, further
+    stop signals are ignored: the checkpoint is written and the process is on its way out."""
     try:
         metrics = run(cfg, overrides=list(HydraConfig.get().overrides.task))
     except (ConfigError, CheckpointError) as err:  # bad input: the message says it all
@@ -175,6 +179,18 @@ def main(cfg: DictConfig) -> float:
     except RunAborted as err:  # the message says what is lost and how to continue
         log.error("%s", err)
         sys.exit(err.exit_code)
+    except KeyboardInterrupt:  # Ctrl-C outside the trainer's graceful stop (while building)
+        log.error(
+            "interrupted before training started or after it ended; any checkpoint in %s is "
+            "intact (re-run the command with resume=auto to continue)",
+            output_dir(cfg),
+        )
+        sys.exit(128 + signal.SIGINT)
+    if "stopped_by_signal" in metrics:
+        # the run has stopped and its checkpoint is written: a repeated Ctrl-C (or a signal to
+        # the process group) arriving now is the same stop, not a traceback in the last line
+        for signum in STOP_SIGNALS:
+            signal.signal(signum, signal.SIG_IGN)
     print(where_the_run_went(output_dir(cfg)))
     if "stopped_by_signal" in metrics:
         sys.exit(128 + int(metrics["stopped_by_signal"]))
