@@ -170,7 +170,8 @@ def main(cfg: DictConfig) -> float:
     (:class:`~optionrl.train.trainer.RunAborted`), ``128 + signum`` after a stop signal (also
     when a second one stopped the run at once, and 130 for a Ctrl-C while the run is being
     built); each with its message and no traceback. Once a stopped run has returned, further
-    stop signals are ignored: the checkpoint is written and the process is on its way out."""
+    stop signals are logged as the same stop and otherwise ignored: the checkpoint is written
+    and the process is on its way out."""
     try:
         metrics = run(cfg, overrides=list(HydraConfig.get().overrides.task))
     except (ConfigError, CheckpointError) as err:  # bad input: the message says it all
@@ -190,11 +191,19 @@ def main(cfg: DictConfig) -> float:
         # the run has stopped and its checkpoint is written: a repeated Ctrl-C (or a signal to
         # the process group) arriving now is the same stop, not a traceback in the last line
         for signum in STOP_SIGNALS:
-            signal.signal(signum, signal.SIG_IGN)
+            signal.signal(signum, _same_stop)
     print(where_the_run_went(output_dir(cfg)))
     if "stopped_by_signal" in metrics:
         sys.exit(128 + int(metrics["stopped_by_signal"]))
     return float(metrics.get("eval/episode_return", metrics.get("episode_return", float("nan"))))
+
+
+def _same_stop(signum: int, frame: object) -> None:
+    """A stop signal after the stopped run returned: logged, otherwise ignored."""
+    log.warning(
+        "%s after the run stopped: taken as the same stop (the checkpoint is written)",
+        signal.Signals(signum).name,
+    )
 
 
 def where_the_run_went(run_dir: Path) -> str:
