@@ -25,7 +25,7 @@ max_minutes: null
 # Stop once this logged metric reaches 1 (e.g. task_passed_final: the curriculum's top level).
 stop_when: null
 # Output directory: checkpoints, logs, last_metrics.json and Hydra's .hydra/ and train.log. In a
-# sweep (-m) each job writes to run_dir/<its overrides>, e.g. runs/study/seed=1.
+# sweep (-m) each job writes to run_dir/<what the sweep varies>, e.g. runs/study/seed=1.
 run_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
 # Resume from a checkpoint (a path), `auto` (${run_dir}/checkpoints/last.pt if it exists, else
 # start fresh), or null. The saved config is restored; only the settings listed in
@@ -86,11 +86,14 @@ hydra:
     dir: ${run_dir}
   sweep:
     dir: ${run_dir}
-    subdir: ${hydra.job.override_dirname}
+    # a job's folder: the overrides the sweep varies, keys shortened, e.g. n_options=2,seed=1
+    # (optionrl/apps/sweep.py); the same name each time the same sweep is issued
+    subdir: ${optionrl_sweep_subdir:${hydra.overrides.task},${hydra.job.config.override_dirname.exclude_keys}}
   job:
     config:
       override_dirname:
         # the keys a resume may change (and init.checkpoint) stay out of the job's directory
         # name, so re-issuing a sweep with resume=auto finds each job's checkpoint: one list,
-        # derived from RESUME_MAY_CHANGE (optionrl/apps/resume.py, sweep_dirname_excluded)
+        # derived from RESUME_MAY_CHANGE (optionrl/apps/resume.py, sweep_dirname_excluded); at
+        # the start of a sweep, the keys it holds fixed join it (optionrl/apps/sweep.py)
         exclude_keys: ${optionrl_sweep_dirname_excluded:}

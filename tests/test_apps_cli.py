@@ -76,8 +76,11 @@ def test_everything_the_run_writes_goes_under_run_dir(tmp_path):
 
 
 def test_reissued_sweep_with_resume_auto_continues_every_job(tmp_path):
+    """A 2-job sweep, issued twice: each job's folder names what the sweep varies, key shortened
+    (``lr=0.001``, not ``algo.lr=0.001`` nor ``experiment=tiny,algo.lr=0.001``), and the second
+    issue finds each job's checkpoint there."""
     sweep = tmp_path / "study"
-    args = ["-m", "experiment=tiny", "eval.every=0", "seed=0,1", f"run_dir={sweep}"]
+    args = ["-m", "experiment=tiny", "eval.every=0", "algo.lr=1e-3,3e-4", f"run_dir={sweep}"]
     for total_frames in (64, 128):  # a later session re-issues the command with a larger budget
         result = subprocess.run(
             [*train_command(), *args, "resume=auto", f"total_frames={total_frames}"],
@@ -89,10 +92,11 @@ def test_reissued_sweep_with_resume_auto_continues_every_job(tmp_path):
         assert result.returncode == 0, result.stderr[-2000:]
     from optionrl.train.checkpoint import load_checkpoint
 
-    for seed in (0, 1):
-        state = load_checkpoint(sweep / f"experiment=tiny,seed={seed}" / "checkpoints" / "last.pt")
-        assert state["counters"]["frames"] == 128 and state["config"]["seed"] == seed
-    assert "resumed" in (sweep / "experiment=tiny,seed=0" / "train.log").read_text()
+    assert sorted(p.name for p in sweep.iterdir()) == ["lr=0.0003", "lr=0.001", "multirun.yaml"]
+    for lr in (0.001, 0.0003):
+        state = load_checkpoint(sweep / f"lr={lr}" / "checkpoints" / "last.pt")
+        assert state["counters"]["frames"] == 128 and state["config"]["algo"]["lr"] == lr
+    assert "resumed" in (sweep / "lr=0.001" / "train.log").read_text()
 
 
 def test_a_quiet_run_ends_with_where_it_went_and_how_to_go_on(tmp_path):

@@ -38,7 +38,7 @@ def sweep(run_dir, *launcher, env=None):
     )
     assert done.returncode == 0, done.stderr[-3000:]
     return {
-        seed: load_checkpoint(run_dir / f"experiment=tiny,seed={seed}" / "checkpoints" / "last.pt")
+        seed: load_checkpoint(run_dir / f"seed={seed}" / "checkpoints" / "last.pt")
         for seed in (0, 1)
     }
 

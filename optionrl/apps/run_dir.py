@@ -12,7 +12,8 @@ owner.
 creates the run's directory and writes ``.hydra/`` and ``train.log`` into it: it refuses a
 ``hydra.run.dir`` / ``hydra.sweep.dir`` that disagrees with ``run_dir`` and a ``run_dir`` that
 is a file or not writable, and takes a single run's lock, so a refused run touches nothing of
-the live one. A sweep's jobs take theirs in :func:`~optionrl.apps.train.run`.
+the live one. A sweep's jobs take theirs in :func:`~optionrl.apps.train.run`; their folders are
+named after what the sweep varies (:mod:`optionrl.apps.sweep`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from omegaconf import DictConfig
 
 from optionrl.apps.checks import ensure_writable_dir
 from optionrl.apps.schema import ConfigError
+from optionrl.apps.sweep import exclude_unswept_keys
 
 log = logging.getLogger(__name__)
 
@@ -168,7 +170,8 @@ def check_fresh_run_dir(run_dir: Path, resume: str | None) -> None:
 
 
 class RunDirCallback(Callback):
-    """Hydra callback: the run_dir checks and (single runs) the lock, before Hydra writes."""
+    """Hydra callback: the run_dir checks, (single runs) the lock and (sweeps) the job folder
+    names, before Hydra writes."""
 
     def __init__(self) -> None:
         self._lock: RunDirLock | None = None
@@ -195,5 +198,6 @@ class RunDirCallback(Callback):
         try:
             check_hydra_dir(str(config.run_dir), str(config.hydra.sweep.dir), "hydra.sweep.dir")
             ensure_writable_dir(str(config.run_dir), "run_dir")
+            exclude_unswept_keys(config)
         except ConfigError as err:
             self._refuse(err)

@@ -11,8 +11,9 @@ Examples::
         +env.factory.forward_reward_weight=-1 init.checkpoint=runs/forward/checkpoints/last.pt
 
 Everything the run writes, Hydra's own ``.hydra/`` and ``train.log`` included, goes under
-``run_dir`` (in a sweep: ``run_dir/<the job's overrides>``). Resuming restores the saved config
-(:mod:`optionrl.apps.resume`); ``init.checkpoint`` starts a new run from another run's weights
+``run_dir`` (in a sweep: ``run_dir/<what the sweep varies>``, :mod:`optionrl.apps.sweep`).
+Resuming restores the saved config (:mod:`optionrl.apps.resume`); ``init.checkpoint`` starts a
+new run from another run's weights
 (:meth:`~optionrl.train.trainer.Trainer.warm_start`); SIGTERM or Ctrl-C ends the run with a
 checkpoint.
 """
