@@ -3,8 +3,11 @@ through the Python API's documented path (issue 35, section 1).
 
 - the matrix {ppo, ppoc, oc, dac, moc, ioc} x {CartPole-v1 (Gymnasium ``Discrete``, a one-hot
   action), Pendulum-v1 (a bounded ``Box``), dm_control cartpole/swingup (``env=dmc``: float64
-  specs, an observation dict)} runs one 64-frame batch, resumes with ``resume=auto`` to 128
-  frames and evaluates the checkpoint with ``optionrl-eval``'s ``run_eval``;
+  specs, an observation dict), the snake (two natively batched MuJoCo snakes; each algorithm
+  with a snake experiment runs that preset, ``experiment=snake_<algo>``: its stage schedule,
+  curriculum and K_f options, flat PPO with K_f fixed; option-critic has none and runs
+  ``env=snake_goal``)} runs one 64-frame batch, resumes with ``resume=auto`` to 128 frames and
+  evaluates the checkpoint with ``optionrl-eval``'s ``run_eval``;
 - one ``optionrl-train`` subprocess per env kind;
 - the Python API (``GymEnv``/``DMControlEnv`` + ``prepare_env`` + ``TransformedEnv`` +
   ``make_option_transforms`` + ``build_option_agent`` + a loss + a TorchRL ``Collector``) on
@@ -57,13 +60,23 @@ ENVS = {
     "cartpole": ["env=gym", "env.factory.env_name=CartPole-v1"],
     "pendulum": ["env=gym", "env.factory.env_name=Pendulum-v1"],
     "dmc": ["env=dmc", "env.factory.env_name=cartpole", "env.factory.task_name=swingup"],
+    # its options are its K_f values (env.option_features): no algo.n_options
+    "snake": ["env=snake_goal"],
 }
+#: The algorithms the snake's experiments use (conf/experiment/snake_<algo>.yaml).
+SNAKE_EXPERIMENTS = {
+    path.stem.removeprefix("snake_") for path in (ROOT / "conf" / "experiment").glob("snake_*")
+} & set(ALGOS)
 TINY = TINY_OVERRIDES
 
 
 def _overrides(algo: str, env: str) -> list[str]:
-    option = [] if algo == "ppo" else ["algo.n_options=2"]
-    return [f"algo={algo}", *ENVS[env], *option, *TINY]
+    if env == "snake" and algo in SNAKE_EXPERIMENTS:
+        chosen = [f"experiment=snake_{algo}"]
+    else:
+        chosen = [f"algo={algo}", *ENVS[env]]
+    option = [] if algo == "ppo" or env == "snake" else ["algo.n_options=2"]
+    return [*chosen, *option, *TINY]
 
 
 @pytest.mark.parametrize("env", sorted(ENVS))
@@ -88,6 +101,14 @@ def test_cli_trains_resumes_and_evaluates(tmp_path, algo, env):
     evaluation = run_eval(cfg)
     assert evaluation["frames"] == 128, "the resumed run went on to the larger total_frames"
     assert torch.isfinite(torch.tensor(evaluation["eval/episode_return"]))
+
+
+def test_the_snake_cases_run_the_snake_experiments():
+    """A renamed or moved preset must not quietly turn the snake's cases into ``env=snake_goal``
+    runs: the paper's method and the docs' baselines have one."""
+    assert {"ppoc", "ppo", "dac", "moc", "ioc"} <= SNAKE_EXPERIMENTS
+    assert _overrides("ppo", "snake")[0] == "experiment=snake_ppo"
+    assert _overrides("oc", "snake")[:2] == ["algo=oc", "env=snake_goal"]
 
 
 @pytest.mark.parametrize("env", sorted(ENVS))

@@ -123,7 +123,12 @@ def build_option_algorithm(
     option_features: Sequence[float] | None = None,
     option_feature_key: str | None = None,
 ) -> Algorithm:
-    """PPOC / option-critic from an algo config (keys as in ``conf/algo/ppoc.yaml``)."""
+    """PPOC / option-critic from an algo config (keys as in ``conf/algo/ppoc.yaml``).
+
+    ``option_features`` (``env.option_features``) are the shared networks' option input and,
+    with ``option_feature_key``, what the policy writes to the env for its option (the snake's
+    K_f); per-option heads (``parameterisation: per_option_heads``, option-critic's default)
+    take no option input, so they get the features for the env only."""
     shapes = observation_shapes(env, observation_keys)
     n_options = int(cfg["n_options"])
     if option_features is not None and len(option_features) != n_options:
@@ -131,13 +136,14 @@ def build_option_algorithm(
             f"env.option_features has {len(option_features)} entries but algo.n_options is "
             f"{n_options}; they must agree (one feature per option)"
         )
+    parameterisation = cfg.get("parameterisation", "shared")
     agent = build_option_agent(
         _flat_input_dim(shapes),
         env_action_spec(env, action_key),
         n_options,
         hidden=tuple(cfg["hidden"]),
-        parameterisation=cfg.get("parameterisation", "shared"),
-        option_features=option_features,
+        parameterisation=parameterisation,
+        option_features=option_features if parameterisation == "shared" else None,
         observation_keys=list(observation_keys),
         distribution=cfg.get("distribution", "tanh_normal"),
         option_policy=cfg.get("option_policy", "softmax"),
