@@ -12,13 +12,12 @@ than the checkpoint's path cannot be composed: it is reported as skipped, with t
 
 import re
 import shlex
-from pathlib import Path
 
 import pytest
+from doc_commands import ROOT, shell_lines
 
 from optionrl.apps.train import compose_config
 
-ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 COMMAND = re.compile(r"(?:^|\s|/)(optionrl-(train|eval))(\s|$)")
 PLACEHOLDER = re.compile(r"\$|<[a-z]|\.\.\.")
@@ -30,22 +29,13 @@ def documented_commands() -> list[tuple[str, str, str]]:
     """(doc name, app, the command's argument string) for every documented app command."""
     found = []
     for doc in DOCS:
-        for block in re.findall(r"```(?:bash|sh|shell)?\n(.*?)```", doc.read_text(), flags=re.S):
-            variables: dict[str, str] = {}  # the block's own NAME="value" assignments
-            for line in block.replace("\\\n", " ").splitlines():
-                line = line.strip()
-                if line.startswith("#"):
-                    continue
-                for name, value in re.findall(r"(?:^|;\s*)([A-Z_]+)=(\"[^\"]*\"|\S+)", line):
-                    variables[name] = shlex.split(value)[0]
-                for name, value in variables.items():
-                    line = line.replace(f"${name}", value)
-                match = COMMAND.search(line)
-                if match is None:
-                    continue
-                args = line[match.end(1) :].split("&&")[0]
-                args = re.split(r"\s#", args)[0]
-                found.append((doc.name, match.group(2), args.strip()))
+        for line in shell_lines(doc):
+            match = COMMAND.search(line)
+            if match is None:
+                continue
+            args = line[match.end(1) :].split("&&")[0]
+            args = re.split(r"\s#", args)[0]
+            found.append((doc.name, match.group(2), args.strip()))
     return found
 
 
