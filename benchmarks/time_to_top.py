@@ -15,7 +15,7 @@ none for a seed where a run ran out of budget first), and with ``--json`` one JS
 last line.
 
 The setups do not collect the same batches: with ``collector.backend=multi`` the workers' seeds
-derive from the run seed (``optionrl.train.collectors.worker_seeds``), and with
+derive from the run seed (``optionrl.train.collector_workers.worker_seeds``), and with
 ``collector.overlap`` every batch is collected one update behind, so a seed's runs are draws of
 the same experiment and may need different numbers of frames. The frames and frames/s are
 printed beside the wall clock for that reason.

@@ -22,7 +22,8 @@ from optionrl.apps.options import with_option_count
 from optionrl.apps.train import compose_config, run
 from optionrl.modules.behaviour import FREE
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
-from optionrl.train.collectors import make_multi_collector, stop_signals_blocked, worker_seeds
+from optionrl.train.collector_workers import stop_signals_blocked, worker_seeds
+from optionrl.train.collectors import make_multi_collector
 
 MULTI = ["collector.backend=multi", "collector.workers=2"]
 #: Four Rooms PPOC, 2 envs, 64 frames per batch, reset_at_each_iter=true

@@ -13,8 +13,8 @@ from torchrl.envs import TransformedEnv
 from benchmarks.faults import make_nan_four_rooms
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import load_checkpoint
+from optionrl.train.checkpointing import RunAborted
 from optionrl.train.env_checks import FiniteObservations, NonFiniteObservation
-from optionrl.train.trainer import RunAborted
 from optionrl_envs.four_rooms import FourRoomsEnv
 
 REPO = Path(__file__).resolve().parents[1]

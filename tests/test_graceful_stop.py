@@ -10,11 +10,11 @@ import time
 import pytest
 
 from optionrl.apps.train import compose_config, run
-from optionrl.train import signals
+from optionrl.train import checkpointing, signals
 from optionrl.train import trainer as trainer_module
 from optionrl.train.checkpoint import load_checkpoint, save_checkpoint
+from optionrl.train.checkpointing import RunAborted
 from optionrl.train.signals import GracefulStop, StopNow
-from optionrl.train.trainer import RunAborted
 
 LONG_TINY = ["experiment=tiny", "eval.every=0", "total_frames=1_000_000", "checkpoint.every=1000"]
 
@@ -111,7 +111,7 @@ def test_a_second_signal_while_a_checkpoint_is_written_lets_the_write_complete(
             deliver(signal.SIGINT)
         return save_checkpoint(path, state)
 
-    monkeypatch.setattr(trainer_module, "save_checkpoint", signalled_save)
+    monkeypatch.setattr(checkpointing, "save_checkpoint", signalled_save)
     overrides = [*LONG_TINY, "checkpoint.every=1", f"run_dir={tmp_path}"]
     with pytest.raises(RunAborted) as raised:
         run(compose_config(overrides), overrides=overrides)

@@ -15,7 +15,8 @@ from torchrl.data import Bounded
 
 from optionrl.modules import StageBehaviour, build_option_agent, stage_behaviour_of
 from optionrl.modules.behaviour import FREE
-from optionrl.train.collectors import WorkerCollector, WorkerHooks, stage_behaviours
+from optionrl.train.collector_workers import WorkerCollector, stage_behaviours
+from optionrl.train.collectors import WorkerHooks
 
 BEHAVIOURS = [
     StageBehaviour(),

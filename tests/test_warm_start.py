@@ -11,8 +11,8 @@ from state_compare import assert_same
 from optionrl.apps.experiment import build_experiment
 from optionrl.apps.train import compose_config, run
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+from optionrl.train.checkpointing import WARM_START_SECTIONS
 from optionrl.train.task_hooks import collect_task_state
-from optionrl.train.trainer import WARM_START_SECTIONS
 
 PENDULUM = [
     "env=gym",
@@ -61,8 +61,10 @@ def test_a_warm_start_takes_the_weights_and_statistics_and_nothing_else(source, 
     assert any(not torch.equal(before[k], after[k]) for k in before)  # (they were not equal)
     assert trainer.optimizer.state_dict()["state"] == {}  # a fresh Adam
     assert (trainer.frames, trainer.iteration, trainer.episodes) == (0, 0, 0)
-    assert trainer._pending["warm_start"] and "rng" not in trainer._pending  # its own RNG
-    collector = trainer._make_collector()  # the statistics arrive with the collector
+    assert (
+        trainer.collection.pending["warm_start"] and "rng" not in trainer.collection.pending
+    )  # its own RNG
+    collector = trainer.collection.open(trainer.frames)  # the statistics arrive with the collector
     try:
         assert_same(collect_task_state(experiment.env), state["env_task_state"])
     finally:
@@ -74,7 +76,7 @@ def test_fresh_task_state_keeps_the_new_runs_own_statistics(source, tmp_path):
     experiment, trainer = fresh_trainer(tmp_path)
     own = collect_task_state(experiment.env)
     trainer.warm_start(load_checkpoint(source, WARM_START_SECTIONS), source, task_state=False)
-    assert trainer._pending is None
+    assert trainer.collection.pending is None
     assert_same(collect_task_state(experiment.env), own)
     experiment.close()
 

@@ -57,6 +57,7 @@ SETTINGS_KEYS = {
     "collector_backend": "collector.backend",
     "collector_workers": "collector.workers",
     "collector_overlap": "collector.overlap",
+    "ray_address": "collector.ray_address",
     "compile": "compile",
     "seed": "seed",
 }

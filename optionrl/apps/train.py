@@ -42,9 +42,9 @@ from optionrl.apps.run_dir import RunDirLock, check_fresh_run_dir
 from optionrl.apps.schema import ConfigError, check_budget, check_ranges, register_schemas
 from optionrl.apps.trust import check_trusted_config, check_trusted_overrides, config_targets
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
+from optionrl.train.checkpointing import CHECKPOINT_SECTIONS, WARM_START_SECTIONS, RunAborted
 from optionrl.train.loggers import make_logger
 from optionrl.train.signals import STOP_SIGNALS
-from optionrl.train.trainer import CHECKPOINT_SECTIONS, WARM_START_SECTIONS, RunAborted
 
 CONFIG_MODULE = "optionrl.conf"
 register_schemas()
@@ -167,7 +167,7 @@ def main(cfg: DictConfig) -> float:
     """Hydra entry point; returns the last episode return (for sweepers that optimise it).
 
     Exit codes: 1 for bad input and for a run that ended early by a fault
-    (:class:`~optionrl.train.trainer.RunAborted`), ``128 + signum`` after a stop signal (also
+    (:class:`~optionrl.train.checkpointing.RunAborted`), ``128 + signum`` after a stop signal (also
     when a second one stopped the run at once, and 130 for a Ctrl-C while the run is being
     built); each with its message and no traceback. Once a stopped run has returned, further
     stop signals are logged as the same stop and otherwise ignored: the checkpoint is written

@@ -6,7 +6,7 @@ raises :class:`NonFiniteObservation`, naming the env, the observation key, the e
 and the step, instead of the error a distribution raises several modules later (an option
 executor's "probability out of [0, 1]", a Gaussian's invalid ``loc``). The trainer ends the run
 with that message and leaves the last checkpoint as it was
-(:class:`~optionrl.train.trainer.RunAborted`).
+(:class:`~optionrl.train.checkpointing.RunAborted`).
 """
 
 from __future__ import annotations

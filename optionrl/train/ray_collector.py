@@ -1,7 +1,7 @@
 """``collector.backend=ray``: the ``multi`` backend's workers as Ray actors (TorchRL's
 ``RayCollector``, synchronous), on this machine or across a Ray cluster.
 
-``collector.workers`` actors each run a :class:`~optionrl.train.collectors.WorkerCollector`
+``collector.workers`` actors each run a :class:`~optionrl.train.collector_workers.WorkerCollector`
 stepping ``make_env(env.num_envs / workers, its seed)`` (the same :class:`WorkerEnv` factories
 and :func:`worker_seeds` as ``multi``). The collection is synchronous, as with ``multi``: before
 every batch the main process pushes the weights it just learned (TorchRL's
@@ -22,8 +22,8 @@ or ``ray://host:port`` to that cluster. Every worker reserves one CPU: the run w
 :data:`START_TIMEOUT_S` for the cluster to offer ``workers`` CPUs, then fails saying so.
 
 Stop signals: the actors run in process groups of their own; a local instance's daemons start
-with SIGINT/SIGTERM blocked (:func:`~optionrl.train.collectors.stop_signals_blocked`), and the
-SIGTERM crash handler that ``ray.init`` installs is replaced by the trainer's again
+with SIGINT/SIGTERM blocked (:func:`~optionrl.train.collector_workers.stop_signals_blocked`),
+and the SIGTERM crash handler that ``ray.init`` installs is replaced by the trainer's again
 (:func:`stop_handlers_kept`). So a Ctrl-C or a SIGTERM to the run's whole process group reaches
 only the main process's graceful stop (:mod:`optionrl.train.signals`), which ends in one
 checkpoint holding every worker's state. Were the workers gone by then (a failed cluster), the
@@ -47,12 +47,12 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.envs import EnvBase
 
-from optionrl.train.collectors import (
+from optionrl.train.collector_workers import (
     WorkerCollector,
-    WorkerHooks,
     stop_signals_blocked,
     worker_env_factories,
 )
+from optionrl.train.collectors import WorkerHooks
 from optionrl.train.signals import STOP_SIGNALS
 
 try:

@@ -35,12 +35,14 @@ class TrainSettings:
     torch_threads: int | None = None
     #: ``single``: one collector in this process; ``multi``: ``collector_workers`` processes
     #: (:mod:`optionrl.train.collectors`), whose env seeds derive from ``seed``; ``ray``: the
-    #: same workers as Ray actors (:mod:`optionrl.train.ray_collector`; the Ray instance is the
-    #: run config's ``collector.ray_address``).
+    #: same workers as Ray actors (:mod:`optionrl.train.ray_collector`).
     collector_backend: str = "single"
     collector_workers: int = 1
     #: Collect the next batch while learning this one (``multi``, ``ray``): :mod:`~.overlap`.
     collector_overlap: bool = False
+    #: ``ray``: the Ray instance to attach to (None: start a local one; ``"auto"``,
+    #: ``"host:port"``): :func:`optionrl.train.ray_collector.ray_init_kwargs`.
+    ray_address: str | None = None
     #: ``torch.compile`` the learner's minibatch step (the loss and its backward pass) and,
     #: with ``collector_backend="single"``, the acting policy (TorchRL's ``compile_policy``);
     #: see :func:`enable_compile`.
