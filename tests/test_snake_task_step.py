@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from optionrl_envs.snake import SnakeConfig, SnakeEnv, SnakeSim, load
-from optionrl_envs.snake.tasks import DIVERGED, ForwardLocomotion, TaskStep
+from optionrl_envs.snake.task_protocol import DIVERGED, ForwardLocomotion, TaskStep
 from optionrl_envs.tasks.curriculum import Curriculum, CurriculumLevel
 from optionrl_envs.tasks.snake_goal import EVENT_KEYS, POLICY_KEYS, SnakeGoalTask
 from optionrl_envs.tasks.snake_gym import SoftSnakeGoalEnv

@@ -14,7 +14,7 @@ from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.model import SnakeLayout, build_mjcf, build_model
 from optionrl_envs.snake.simulator import SnakeSim
 from optionrl_envs.snake.suite import OpenLoopLocomotion, SnakePhysics, load
-from optionrl_envs.snake.tasks import ForwardLocomotion, SnakeTask, TaskStep
+from optionrl_envs.snake.task_protocol import ForwardLocomotion, SnakeTask, TaskStep
 from optionrl_envs.snake.torchrl_env import SnakeEnv
 
 __all__ = [

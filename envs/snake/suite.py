@@ -2,10 +2,11 @@
 
 Physics and task are kept apart (dm_control ``suite/swimmer.py`` style): :class:`SnakePhysics`
 is the compiled MJCF model; :class:`OpenLoopLocomotion` drives it through the CPG with a
-batched :class:`~optionrl_envs.snake.tasks.SnakeTask` (default :class:`ForwardLocomotion`):
-``after_step`` calls the task's ``step`` once and ``get_reward`` / ``get_observation`` /
-``get_termination`` only convert its :class:`~optionrl_envs.snake.tasks.TaskStep` (B = 1), so
-dm_control's own call order does not matter. A terminated step (e.g. a diverged snake) is LAST
+batched :class:`~optionrl_envs.snake.task_protocol.SnakeTask` (default
+:class:`ForwardLocomotion`): ``after_step`` calls the task's ``step`` once and ``get_reward`` /
+``get_observation`` / ``get_termination`` only convert its
+:class:`~optionrl_envs.snake.task_protocol.TaskStep` (B = 1), so dm_control's own call order
+does not matter. A terminated step (e.g. a diverged snake) is LAST
 with discount 0, a truncated one LAST with discount 1.
 
 Action: one array ``[a_1, ..., a_n, K_f]`` with a in ``[-action_bound, action_bound]`` (default
@@ -28,7 +29,7 @@ from optionrl_envs.snake.actuation import ACTION_BOUND, check_action_bound, snak
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.model import build_mjcf
 from optionrl_envs.snake.simulator import SnakeSim
-from optionrl_envs.snake.tasks import ForwardLocomotion, SnakeTask, TaskStep
+from optionrl_envs.snake.task_protocol import ForwardLocomotion, SnakeTask, TaskStep
 
 
 class SnakePhysics(mujoco.Physics):

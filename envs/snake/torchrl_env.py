@@ -6,7 +6,7 @@ decoded by paper eq. (decoder): u^e = sigmoid(a), u^f = 1 - u^e) and ``"kf"`` (B
 ratio K_f in ``[kf_min, kf_max]`` (values outside are an error). Observations (float32): the
 task's keys (default the simulator sensors: head position/velocity, heading, curvatures kappa,
 CPG outputs psi, chamber pressures) and ``"diverged"`` (B, 1) bool. Every step converts the task's
-:class:`~optionrl_envs.snake.tasks.TaskStep` to tensors: a snake whose simulation diverges
+:class:`~optionrl_envs.snake.task_protocol.TaskStep` to tensors: a snake whose simulation diverges
 (:meth:`SnakeSim.end_step`, a warning is logged) gets ``diverged = done = terminated = True``,
 reward 0 and its fresh state as observation (never NaN).
 """
@@ -26,7 +26,7 @@ from optionrl_envs.cpg import MatsuokaParams
 from optionrl_envs.snake.actuation import ACTION_BOUND, check_action_bound
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.simulator import SnakeSim, as_rows
-from optionrl_envs.snake.tasks import DIVERGED, ForwardLocomotion, SnakeTask
+from optionrl_envs.snake.task_protocol import DIVERGED, ForwardLocomotion, SnakeTask
 
 
 class SnakeEnv(EnvBase):

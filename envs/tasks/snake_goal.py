@@ -1,16 +1,16 @@
 """The soft snake's goal-tracking task (paper Sec. II, IV-C, V, VI) on the batched snake core.
 
-:class:`SnakeGoalTask` implements the :class:`~optionrl_envs.snake.tasks.SnakeTask` hooks with
-:class:`~optionrl_envs.tasks.goal_tracking.GoalTracking`, so the TorchRL face
+:class:`SnakeGoalTask` implements the :class:`~optionrl_envs.snake.task_protocol.SnakeTask`
+hooks with :class:`~optionrl_envs.tasks.goal_tracking.GoalTracking`, so the TorchRL face
 (:class:`SnakeGoalEnv`, :func:`make_snake_goal_env`), the dm_control face
 (``optionrl_envs.snake.load(task=...)``) and the Gymnasium face
 (:mod:`optionrl_envs.tasks.snake_gym`) share one implementation.
 
 Step contract. After every control step each face calls :meth:`SnakeGoalTask.step` once and
-only converts the :class:`~optionrl_envs.snake.tasks.TaskStep` it returns; ``step`` restarts the
-snakes that diverged, advances every other goal task exactly once and then observes, so no face
-can get the order wrong. ``observe`` only reads: after ``reset`` (episode start) and in the step
-of a diverged snake it reports the fresh goal with zero derivatives.
+only converts the :class:`~optionrl_envs.snake.task_protocol.TaskStep` it returns; ``step``
+restarts the snakes that diverged, advances every other goal task exactly once and then
+observes, so no face can get the order wrong. ``observe`` only reads: after ``reset`` (episode
+start) and in the step of a diverged snake it reports the fresh goal with zero derivatives.
 
 Velocity. ``v`` in ``v_g`` and ``theta_g`` is the planar velocity of the snake's centre of mass,
 averaged over the control interval: ``v_t = (c_t - c_{t-1}) / dt`` with ``c`` the MuJoCo subtree
@@ -64,7 +64,7 @@ from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.goal_view import GoalView
 from optionrl_envs.snake.model import build_model
 from optionrl_envs.snake.simulator import SnakeSim
-from optionrl_envs.snake.tasks import TaskStep, restart_diverged
+from optionrl_envs.snake.task_protocol import TaskStep, restart_diverged
 from optionrl_envs.snake.torchrl_env import SnakeEnv
 from optionrl_envs.tasks.action_transforms import AppendedAction, ConstantAction
 from optionrl_envs.tasks.curriculum import Curriculum

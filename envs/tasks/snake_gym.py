@@ -10,7 +10,7 @@ limit.
 - Action ``Box((n + 1,))``: ``[a_1..a_n, K_f]`` with a in ``[-action_bound, action_bound]``
   (default :data:`~optionrl_envs.snake.actuation.ACTION_BOUND` = 3, as on the TorchRL and
   dm_control faces) and K_f in ``[kf_min, kf_max]`` (values outside are clipped).
-- ``step`` converts the task's :class:`~optionrl_envs.snake.tasks.TaskStep`: ``terminated``
+- ``step`` converts the task's :class:`~optionrl_envs.snake.task_protocol.TaskStep`: ``terminated``
   only when the simulation diverged (the snake was reset, reward 0); goal tasks end and restart
   inside the episode. ``info`` carries the goal, head position, curriculum level, the step's
   events (``goal_reached``, ``goal_starved``, ``goal_missed``, ``goal_timed_out``, ``diverged``)
@@ -28,7 +28,7 @@ import numpy as np
 from optionrl_envs.snake.actuation import ACTION_BOUND, check_action_bound
 from optionrl_envs.snake.config import SnakeConfig
 from optionrl_envs.snake.simulator import SnakeSim
-from optionrl_envs.snake.tasks import DIVERGED
+from optionrl_envs.snake.task_protocol import DIVERGED
 from optionrl_envs.tasks.curriculum import Curriculum
 from optionrl_envs.tasks.domain_randomization import DomainRandomizationConfig
 from optionrl_envs.tasks.goal_tracking import GoalTrackingConfig

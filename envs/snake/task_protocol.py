@@ -1,4 +1,8 @@
-"""Batched task hooks shared by the dm_control, TorchRL and Gymnasium faces.
+"""The protocol every snake task implements (:class:`SnakeTask`, :class:`TaskStep`, the divergence
+contract) and the default task, :class:`ForwardLocomotion`; the goal-tracking tasks of the paper
+are the package :mod:`optionrl_envs.tasks`.
+
+Batched task hooks shared by the dm_control, TorchRL and Gymnasium faces.
 
 A task turns the simulator state into observations, rewards and terminations for all B snakes
 at once, and keeps its own per-snake state (e.g. goals). Every face calls the same two hooks
