@@ -30,7 +30,6 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 import torch
-from tensordict import TensorDictBase
 from tensordict.nn import (
     ProbabilisticTensorDictModule,
     ProbabilisticTensorDictSequential,
@@ -51,11 +50,7 @@ from torchrl.modules import IndependentNormal, NormalParamExtractor, OneHotCateg
 
 from optionrl import keys
 from optionrl.modules.networks import OptionConditionedMLP
-from optionrl.modules.squashed_gaussian import (
-    SquashedGaussianSampler,
-    acting_step_applies,
-    sample_into,
-)
+from optionrl.modules.squashed_gaussian import SampledActingStep, SquashedGaussianSampler
 
 Distribution = Literal[
     "tanh_normal", "normal", "categorical", "one_hot", "multi_categorical", "multi_one_hot"
@@ -296,8 +291,10 @@ class _GaussianParams(nn.Module):
         return self.extractor(self.net(*inputs))
 
 
-class IntraOptionPolicy(ProbabilisticTensorDictSequential):
-    """pi(a | s, w) as a TorchRL probabilistic actor.
+class IntraOptionPolicy(SampledActingStep, ProbabilisticTensorDictSequential):
+    """pi(a | s, w) as a TorchRL probabilistic actor; a RANDOM acting step of ``"tanh_normal"``
+    draws through :class:`~optionrl.modules.squashed_gaussian.SquashedGaussianSampler` (the
+    same action and log-density for the same draw, without building the distribution).
 
     Args:
         net: an :class:`OptionConditionedMLP` with ``out_dim = 2 * action_dim`` (Gaussian),
@@ -392,20 +389,4 @@ class IntraOptionPolicy(ProbabilisticTensorDictSequential):
         self.distribution = distribution
         self.option_key = option_key
         self.action_key = action_key
-        self.action_log_prob_key = log_prob_key
         self.n_options = net.n_options
-
-    def forward(
-        self,
-        tensordict: TensorDictBase | None = None,
-        tensordict_out: TensorDictBase | None = None,
-        **kwargs: Any,
-    ) -> TensorDictBase:
-        """TorchRL's forward; a RANDOM acting step of ``"tanh_normal"`` draws through
-        :class:`~optionrl.modules.squashed_gaussian.SquashedGaussianSampler` (the same action
-        and log-density for the same draw, without building the distribution)."""
-        if self.sampler is not None and acting_step_applies(tensordict, tensordict_out, kwargs):
-            return sample_into(
-                tensordict, self.module[0], self.sampler, self.action_key, self.action_log_prob_key
-            )
-        return super().forward(tensordict, tensordict_out, **kwargs)

@@ -102,7 +102,30 @@ def sample_into(
     return tensordict
 
 
-class TanhNormalActor(ProbabilisticActor):
+class SampledActingStep:
+    """Mixin, before a TorchRL probabilistic sequence whose first module writes (loc, scale): a
+    RANDOM acting step (:func:`acting_step_applies`) draws through ``self.sampler`` (a
+    :class:`SquashedGaussianSampler`, or None for the distribution's own path) into
+    ``self.action_key`` and the sequence's ``log_prob_key``, without building the distribution;
+    every other call is the sequence's own ``forward``."""
+
+    sampler: SquashedGaussianSampler | None
+    action_key: NestedKey
+
+    def forward(
+        self,
+        tensordict: TensorDictBase | None = None,
+        tensordict_out: TensorDictBase | None = None,
+        **kwargs: object,
+    ) -> TensorDictBase:
+        if self.sampler is not None and acting_step_applies(tensordict, tensordict_out, kwargs):
+            return sample_into(
+                tensordict, self.module[0], self.sampler, self.action_key, self.log_prob_key
+            )
+        return super().forward(tensordict, tensordict_out, **kwargs)
+
+
+class TanhNormalActor(SampledActingStep, ProbabilisticActor):
     """TorchRL's ``ProbabilisticActor`` over a ``TanhNormal`` (flat PPO's Gaussian actor) whose
     acting step draws through :class:`SquashedGaussianSampler`: the same parameters, state
     dict, distribution (``get_dist``) and, for the same random draw, the same action and
@@ -129,15 +152,3 @@ class TanhNormalActor(ProbabilisticActor):
         )
         self.sampler = SquashedGaussianSampler(space.low, space.high)
         self.action_key = action_key
-
-    def forward(
-        self,
-        tensordict: TensorDictBase | None = None,
-        tensordict_out: TensorDictBase | None = None,
-        **kwargs: object,
-    ) -> TensorDictBase:
-        if self.sampler is not None and acting_step_applies(tensordict, tensordict_out, kwargs):
-            return sample_into(
-                tensordict, self.module[0], self.sampler, self.action_key, self.log_prob_key
-            )
-        return super().forward(tensordict, tensordict_out, **kwargs)
