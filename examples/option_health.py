@@ -95,6 +95,13 @@ ARMS: dict[str, Callable[[int], tuple[str, ...]]] = {
     # added 2026-12-22 (docs/option_health.md, "Changes to the protocol")
     "deoc": lambda budget: ("algo.diversity_bonus=0.1",),
     "tdeoc": lambda budget: ("+algo.loss.termination_objective=diversity",),
+    # added 2026-12-25 (docs/option_health.md, "Changes to the protocol"): optionrl's own
+    # termination-rate penalty, alone and with the usage balance
+    "rate": lambda budget: ("+algo.loss.termination_rate_coeff=1.0",),
+    "rate_balance": lambda budget: (
+        "+algo.loss.termination_rate_coeff=1.0",
+        "+algo.loss.option_balance_coeff=0.1",
+    ),
 }
 #: the PPOC-on-HalfCheetah ablations (docs/option_health.md)
 ABLATIONS: dict[str, Callable[[int], tuple[str, ...]]] = {

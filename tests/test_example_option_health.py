@@ -48,6 +48,10 @@ def test_every_arm_builds_its_mechanism(study):
         ),
         "deoc": lambda a: a.loss.value_estimator.diversity_bonus == 0.1,
         "tdeoc": lambda a: a.loss.termination_objective == "diversity",
+        "rate": lambda a: (a.loss.termination_rate_coeff, a.loss.target_duration) == (1.0, 10.0),
+        "rate_balance": lambda a: (
+            a.loss.termination_rate_coeff == 1.0 and a.loss.option_balance_coeff == 0.1
+        ),
         "ppoc_k1": lambda a: a.n_options == 1,
         "ppoc_no_option_entropy": lambda a: a.loss.option_entropy_coeff == 0.0,
     }

@@ -49,6 +49,11 @@ LOSS_CRITIC_TYPES: tuple[str, ...] = ("l1", "l2", "smooth_l1")
 TerminationObjective = Literal["advantage", "diversity"]
 TERMINATION_OBJECTIVES: tuple[str, ...] = ("advantage", "diversity")
 
+#: The mean option execution D (steps) the termination-rate penalty aims at when on
+#: (``termination_rate_coeff`` > 0): two HalfCheetah strides of about 5 steps each
+#: (docs/benchmarks.md), twice the 5 steps docs/option_health.md calls "extended".
+DEFAULT_TARGET_DURATION = 10.0
+
 
 def reject_ctor_value_hyperparams(loss_name: str, gamma: object, lmbda: object) -> None:
     """TorchRL's rule: gamma / lmbda go to ``make_value_estimator``, not to the loss."""
@@ -108,10 +113,16 @@ class OptionLossBase(LossModule):
         state_value: StateValueMode,
         option_balance_coeff: float = 0.0,
         termination_objective: TerminationObjective = "advantage",
+        termination_rate_coeff: float = 0.0,
+        target_duration: float = DEFAULT_TARGET_DURATION,
         gamma: None = None,
         lmbda: None = None,
     ):
         reject_ctor_value_hyperparams(type(self).__name__, gamma, lmbda)
+        if not termination_rate_coeff >= 0.0:
+            raise ValueError(f"termination_rate_coeff must be >= 0, got {termination_rate_coeff}")
+        if not target_duration >= 1.0:
+            raise ValueError(f"target_duration must be >= 1 step, got {target_duration}")
         if termination_objective not in TERMINATION_OBJECTIVES:
             raise ValueError(
                 f"termination_objective must be one of {TERMINATION_OBJECTIVES}, got "
@@ -153,6 +164,8 @@ class OptionLossBase(LossModule):
         self.state_value = state_value
         self.option_balance_coeff = option_balance_coeff
         self.termination_objective = termination_objective
+        self.termination_rate_coeff = termination_rate_coeff
+        self.target_duration = float(target_duration)
 
     # -- value estimator -------------------------------------------------------------------
     def make_value_estimator(
@@ -292,3 +305,17 @@ class OptionLossBase(LossModule):
         loss, prob = terms.masked_means(~is_init, per_step, beta.detach())
         out.set("loss_termination", self.termination_coeff * loss)
         out.set("termination_prob", prob)
+        self._termination_rate_terms(beta, ~is_init, out)
+
+    def _termination_rate_terms(
+        self, beta: torch.Tensor, not_init: torch.Tensor, out: TensorDict
+    ) -> None:
+        """c_rate (mean_{not is_init} beta(s_t, w_{t-1}) - 1/D)^2, the acting termination rate
+        held near that of D-step executions (:func:`~optionrl.objectives.terms.
+        termination_rate_penalty`; optionrl's own remedy against dithering and never-ending
+        options, docs/option_health.md); nothing when c_rate = 0. ``beta`` carries the
+        termination head's gradient."""
+        if self.termination_rate_coeff > 0:
+            rate = terms.masked_mean(beta, not_init)
+            penalty = terms.termination_rate_penalty(rate, self.target_duration)
+            out.set("loss_termination_rate", self.termination_rate_coeff * penalty)

@@ -507,7 +507,6 @@ class MOCLoss(PPOCLoss):
         per_option = terms.termination_objective(beta, advantage, self.termination_margin)
         per_step = weighted_sum(weights, per_option)
         out.set("loss_termination", self.termination_coeff * terms.masked_mean(per_step, ~is_init))
-        out.set(
-            "termination_prob",
-            terms.masked_mean(weighted_sum(weights, beta.detach()), ~is_init),
-        )
+        acting_beta = weighted_sum(weights, beta)
+        out.set("termination_prob", terms.masked_mean(acting_beta.detach(), ~is_init))
+        self._termination_rate_terms(acting_beta, ~is_init, out)

@@ -34,7 +34,7 @@ from optionrl.modules.protocols import (
     TerminationPart,
 )
 from optionrl.objectives import terms
-from optionrl.objectives.base import OptionLossBase, TerminationObjective
+from optionrl.objectives.base import DEFAULT_TARGET_DURATION, OptionLossBase, TerminationObjective
 from optionrl.objectives.value import StateValueMode
 
 
@@ -61,6 +61,10 @@ class OptionCriticLoss(OptionLossBase):
             V_Omega(s) = sum_w pi_Omega(w | s) Q_Omega(s, w), exact for the epsilon-greedy
             pi_Omega) or max_w Q(s, w) (``"max"``, the greedy approximation of V_Omega).
         termination_objective: ``"advantage"`` (default) or ``"diversity"`` (TDEOC).
+        termination_rate_coeff, target_duration: c_rate and D of ``loss_termination_rate`` =
+            c_rate (mean_{not is_init} beta(s_t, w_{t-1}) - 1/D)^2, optionrl's own remedy against
+            dithering and never-ending options (default c_rate 0.0: off; D 10 steps,
+            ``DEFAULT_TARGET_DURATION``).
         gamma, lmbda: not accepted (``TypeError``), as in TorchRL: call
             ``loss.make_value_estimator(gamma=..., lmbda=...)`` to configure the
             :class:`OptionGAE` (default gamma 0.99, ``lmbda=1``: A2OC's n-step returns); built
@@ -107,6 +111,8 @@ class OptionCriticLoss(OptionLossBase):
         normalize_advantage: bool = False,
         state_value: StateValueMode = "policy",
         termination_objective: TerminationObjective = "advantage",
+        termination_rate_coeff: float = 0.0,
+        target_duration: float = DEFAULT_TARGET_DURATION,
         gamma: None = None,
         lmbda: None = None,
     ):
@@ -124,6 +130,8 @@ class OptionCriticLoss(OptionLossBase):
             normalize_advantage=normalize_advantage,
             state_value=state_value,
             termination_objective=termination_objective,
+            termination_rate_coeff=termination_rate_coeff,
+            target_duration=target_duration,
             gamma=gamma,
             lmbda=lmbda,
         )

@@ -16,6 +16,10 @@ Loss terms, each a scalar entry of the output TensorDict (their sum is the total
 * ``loss_option_balance`` (only with ``option_balance_coeff`` c_bal > 0; optionrl's own remedy
   against collapse) = c_bal KL(u_bar || uniform), u_bar = mean_t pi_Omega(. | s_t) over every
   step of the batch: the usage the policy over options implies, pulled towards even use.
+* ``loss_termination_rate`` (only with ``termination_rate_coeff`` c_rate > 0; optionrl's own
+  remedy against dithering and never-ending options) = c_rate (beta_bar - 1/D)^2, beta_bar =
+  mean_{t: not is_init} beta(s_t, w_{t-1}) with gradient: the termination rate held near that of
+  executions of D steps, where they end left to the termination objective.
 
 M (``option_policy_steps``): ``"switch"`` (default) keeps only the steps where w_t was actually
 drawn from pi_Omega (``is_init`` or ``termination``), the on-policy choice: elsewhere w_t = w_{t-1}
@@ -36,7 +40,7 @@ from optionrl.modules.agent import OptionAgent
 from optionrl.modules.option_policy import PolicyOverOptions
 from optionrl.modules.protocols import CriticPart, IntraOptionPart, TerminationPart
 from optionrl.objectives import terms
-from optionrl.objectives.base import OptionLossBase, TerminationObjective
+from optionrl.objectives.base import DEFAULT_TARGET_DURATION, OptionLossBase, TerminationObjective
 from optionrl.objectives.value import StateValueMode, gather_option, state_value
 
 OptionPolicySteps = Literal["switch", "all"]
@@ -78,6 +82,10 @@ class PPOCLoss(OptionLossBase):
         option_balance_coeff: c_bal of ``loss_option_balance`` (default 0.0: off).
         termination_objective: ``"advantage"`` (default, Bacon et al. 2017) or
             ``"diversity"`` (TDEOC, Kamat & Precup 2020).
+        termination_rate_coeff, target_duration: c_rate and D of ``loss_termination_rate`` =
+            c_rate (mean_{not is_init} beta(s_t, w_{t-1}) - 1/D)^2, optionrl's own remedy against
+            dithering and never-ending options (default c_rate 0.0: off; D 10 steps,
+            ``DEFAULT_TARGET_DURATION``).
         gamma, lmbda: not accepted (``TypeError``), as in TorchRL: call
             ``loss.make_value_estimator(gamma=..., lmbda=...)`` to configure the
             :class:`OptionGAE` used when the input has no advantage (default gamma 0.99,
@@ -134,6 +142,8 @@ class PPOCLoss(OptionLossBase):
         state_value: StateValueMode = "policy",
         option_balance_coeff: float = 0.0,
         termination_objective: TerminationObjective = "advantage",
+        termination_rate_coeff: float = 0.0,
+        target_duration: float = DEFAULT_TARGET_DURATION,
         gamma: None = None,
         lmbda: None = None,
     ):
@@ -152,6 +162,8 @@ class PPOCLoss(OptionLossBase):
             state_value=state_value,
             option_balance_coeff=option_balance_coeff,
             termination_objective=termination_objective,
+            termination_rate_coeff=termination_rate_coeff,
+            target_duration=target_duration,
             gamma=gamma,
             lmbda=lmbda,
         )

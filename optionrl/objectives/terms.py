@@ -74,6 +74,21 @@ def entropy(dist: torch.distributions.Distribution) -> torch.Tensor:
         return -dist.log_prob(sample)
 
 
+def termination_rate_penalty(mean_beta: torch.Tensor, target_duration: float) -> torch.Tensor:
+    """(beta_bar - 1/D)^2 of the batch's mean termination probability beta_bar against the rate
+    1/D of executions lasting D steps on average (a geometric duration of mean D); 0 exactly at
+    that rate, differentiable in ``mean_beta``. It asks for *how often* options end, not where:
+    the termination objective still decides which states end them.
+
+    Examples:
+        >>> termination_rate_penalty(torch.tensor(0.1), 10.0)
+        tensor(0.)
+        >>> round(termination_rate_penalty(torch.tensor(0.6), 10.0).item(), 4)  # (0.6 - 0.1)^2
+        0.25
+    """
+    return (mean_beta - 1.0 / target_duration) ** 2
+
+
 def usage_balance(probs: torch.Tensor) -> torch.Tensor:
     """KL(u_bar || uniform) = sum_k u_bar_k log(K u_bar_k) >= 0 of the marginal usage
     u_bar = mean over every batch dim of ``probs`` [*B, K] (0 log 0 = 0); 0 exactly when the
