@@ -31,6 +31,8 @@ from optionrl import (
 from optionrl.apps.experiment import Experiment, build_experiment
 from optionrl.apps.options import with_option_count
 from optionrl.apps.train import compose_config
+from optionrl.modules import ObservationMLP, OptionConditionedMLP
+from optionrl.modules.networks import DEFAULT_HIDDEN
 from optionrl.train.algorithms import OPTION_ALGORITHMS
 
 #: The loss class each option algorithm's preset builds.
@@ -135,3 +137,17 @@ def test_flat_ppo_cli_has_the_bare_ppoc_ppo_settings(ppo_experiment):
     assert {k: ours[k] for k in ("gamma", "lmbda")} == {
         k: pytest.approx(theirs[k]) for k in ("gamma", "lmbda")
     }
+
+
+#: The presets on ``_ppo_base.yaml`` (option-critic's, ``oc`` and ``ioc_oc``, narrow the width).
+PPO_STYLE = ("ppo", "ppoc", "dac", "moc", "ioc")
+
+
+@pytest.mark.parametrize("algo", PPO_STYLE)
+def test_hidden_is_defaulted_once(algo):
+    """``algo.hidden`` of the PPO-style presets and the networks' Python default are one value,
+    ``DEFAULT_HIDDEN`` (issue 34: it was written in 8 places): a width changed there changes
+    the CLI and the Python path together."""
+    assert list(compose_config([f"algo={algo}"]).algo.hidden) == list(DEFAULT_HIDDEN)
+    for function in (build_option_agent, OptionConditionedMLP, ObservationMLP):
+        assert inspect.signature(function).parameters["hidden"].default is DEFAULT_HIDDEN

@@ -11,7 +11,7 @@ defaults:
   - override /logger: csv
 total_frames: 5_000_000
 algo:
-  hidden: [128, 128]
+  hidden: [128, 128] # pinned: on this preset, algo=oc or ioc_oc would take oc.yaml's [64, 64]
   critic_lr: 5.0e-4
 env:
   num_envs: 4

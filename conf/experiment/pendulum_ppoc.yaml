@@ -7,7 +7,7 @@ defaults:
 total_frames: 200_000
 algo:
   n_options: 2
-  hidden: [128, 128]
+  hidden: [128, 128] # pinned: on this preset, algo=oc or ioc_oc would take oc.yaml's [64, 64]
   lr: 1.0e-3
   critic_lr: 1.0e-3
   gamma: 0.95

@@ -19,6 +19,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from optionrl.modules.networks import DEFAULT_HIDDEN
 from optionrl.train.collectors import BACKENDS
 
 
@@ -67,7 +68,7 @@ class AlgoConfig:
     """Keys every algorithm preset sets (the schema of flat ``algo=ppo``: no option keys)."""
 
     name: str = "ppo"
-    hidden: list[int] = field(default_factory=lambda: [128, 128])
+    hidden: list[int] = field(default_factory=lambda: list(DEFAULT_HIDDEN))
     distribution: str = "tanh_normal"
     lr: float = 3.0e-4
     critic_lr: float | None = None

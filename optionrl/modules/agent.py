@@ -25,7 +25,12 @@ from optionrl.modules.intra_option import (
     IntraOptionPolicy,
     action_layout,
 )
-from optionrl.modules.networks import ObservationMLP, OptionConditionedMLP, Parameterisation
+from optionrl.modules.networks import (
+    DEFAULT_HIDDEN,
+    ObservationMLP,
+    OptionConditionedMLP,
+    Parameterisation,
+)
 from optionrl.modules.option_policy import EpsilonGreedyOptionPolicy, PolicyOverOptions
 from optionrl.modules.protocols import (
     PART_PROTOCOLS,
@@ -157,7 +162,7 @@ def build_option_agent(
     action_spec: TensorSpec,
     n_options: int,
     *,
-    hidden: Sequence[int] = (128, 128),
+    hidden: Sequence[int] = DEFAULT_HIDDEN,
     parameterisation: Parameterisation = "shared",
     option_features: Sequence[float] | torch.Tensor | None = None,
     observation_keys: Sequence[str] = (keys.OBSERVATION,),

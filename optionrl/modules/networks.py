@@ -21,6 +21,9 @@ from torchrl.modules import MLP
 
 Parameterisation = Literal["shared", "per_option_heads"]
 PARAMETERISATIONS: tuple[str, ...] = ("shared", "per_option_heads")
+#: Hidden layer widths of every MLP unless told otherwise (paper Sec. VI: two tanh layers of 128);
+#: the one place this default is written (the networks, the agent factory, ``algo.hidden``).
+DEFAULT_HIDDEN: tuple[int, ...] = (128, 128)
 
 
 def check_option_index(option: torch.Tensor, n_options: int) -> None:
@@ -53,7 +56,7 @@ def concat_observations(observations: Sequence[torch.Tensor], obs_dim: int) -> t
 
 
 def make_mlp(in_dim: int, out_dim: int, hidden: Sequence[int], activation: type[nn.Module]) -> MLP:
-    """TorchRL MLP ``in_dim -> hidden... -> out_dim`` (paper: two hidden layers of 128)."""
+    """TorchRL MLP ``in_dim -> hidden... -> out_dim`` (the paper's: :data:`DEFAULT_HIDDEN`)."""
     return MLP(
         in_features=in_dim,
         out_features=out_dim,
@@ -110,7 +113,7 @@ class OptionConditionedMLP(nn.Module):
         n_options: int,
         out_dim: int,
         *,
-        hidden: Sequence[int] = (128, 128),
+        hidden: Sequence[int] = DEFAULT_HIDDEN,
         parameterisation: Parameterisation = "shared",
         option_features: Sequence[float] | torch.Tensor | None = None,
         activation: type[nn.Module] = nn.Tanh,
@@ -163,7 +166,7 @@ class ObservationMLP(nn.Module):
         obs_dim: int,
         out_dim: int,
         *,
-        hidden: Sequence[int] = (128, 128),
+        hidden: Sequence[int] = DEFAULT_HIDDEN,
         activation: type[nn.Module] = nn.Tanh,
     ):
         super().__init__()
