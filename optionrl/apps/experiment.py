@@ -20,6 +20,7 @@ from torchrl.envs import EnvBase
 
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, compat_signature
 from optionrl.apps.options import OptionTable
+from optionrl.apps.schema import optimizer_settings
 from optionrl.apps.trust import check_trusted_config
 from optionrl.stages import StageSchedule
 from optionrl.train.algorithms import (
@@ -106,8 +107,9 @@ def build_worker_env(cfg: DictConfig, n_options: int | None, num_envs: int, seed
 
 
 def train_settings(cfg: DictConfig, n_options: int | None = None) -> TrainSettings:
-    """The loop settings of ``cfg`` (:data:`SETTINGS_KEYS`); the collector workers' env factory
-    builds ``cfg``'s env with ``n_options`` options."""
+    """The loop settings of ``cfg`` (:data:`SETTINGS_KEYS`, and the optimiser of
+    :func:`~optionrl.apps.schema.optimizer_settings`); the collector workers' env factory builds
+    ``cfg``'s env with ``n_options`` options."""
     # a key absent from cfg (a checkpoint's config from before the key existed) keeps the
     # TrainSettings default
     absent = object()
@@ -119,6 +121,7 @@ def train_settings(cfg: DictConfig, n_options: int | None = None) -> TrainSettin
     return TrainSettings(
         **values,
         eval_seed=int(cfg.seed) + EVAL_SEED_OFFSET,
+        optimizer=optimizer_settings(cfg),
         worker_env=functools.partial(build_worker_env, cfg, n_options),
     )
 
@@ -137,6 +140,7 @@ def build_experiment(
     seed = int(cfg.seed) if seed is None else seed
     options = OptionTable.from_config(cfg)
     n_options = None if options is None else options.n_options
+    settings = train_settings(cfg, n_options)  # (a bad setting is refused before any env)
     env = build_env(cfg.env, n_options=n_options, seed=seed)
     if expected is not None:
         check_env_matches(
@@ -152,7 +156,7 @@ def build_experiment(
         eval_env=eval_env,
         algorithm=algorithm,
         schedule=build_schedule(cfg, options),
-        settings=train_settings(cfg, n_options),
+        settings=settings,
         options=options,
         compat=compat_signature(cfg, env, n_options),
     )

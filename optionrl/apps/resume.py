@@ -24,6 +24,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from optionrl.apps.schema import OptimizerConfig
 from optionrl.train.checkpoint import CheckpointError
 
 #: Settings of one invocation: a resume never inherits them from the saved command line (a
@@ -46,6 +47,10 @@ CHANGED_DEFAULTS = {
     "env.factory.snake.fill_rate": "the run is on the lagged snake, saved before paper_kf became "
     "the default: add snake@env.factory.snake=lagged",
 }
+#: Keys added by a later optionrl at a value other than null or false, each with the value that
+#: is what runs saved before the key were trained with: resuming such a run accepts the key at
+#: that value (as it accepts a new key at null or false) and refuses any other.
+ADDED_AS_BEFORE = {"algo.optimizer.name": OptimizerConfig.name}
 #: Config keys (and everything under them) that a resumed run may change.
 RESUME_MAY_CHANGE = (
     *INVOCATION_SETTINGS,
@@ -97,11 +102,12 @@ OmegaConf.register_new_resolver(
 MISSING = object()
 
 
-def _added_switched_off(old: Any, new: Any) -> bool:
-    """A key the saved run lacks (optionrl added it since) requested at null or false: new keys
-    arrive switched off, meaning the behaviour the run was trained with, so resume accepts them
-    (e.g. ``env.factory.tonic_filter: null``, ``algo.interest: false``)."""
-    return old is MISSING and (new is None or new is False)
+def _added_as_before(key: str, old: Any, new: Any) -> bool:
+    """A key the saved run lacks (optionrl added it since) requested at null or false, or at its
+    :data:`ADDED_AS_BEFORE` value: new keys arrive switched off, meaning the behaviour the run
+    was trained with, so resume accepts them (e.g. ``env.factory.tonic_filter: null``,
+    ``algo.interest: false``, ``algo.optimizer.name: adam``)."""
+    return old is MISSING and (new is None or new is False or ADDED_AS_BEFORE.get(key) == new)
 
 
 def checkpoint_to_resume(resume: str | None, run_dir: str | Path) -> Path | None:
@@ -181,7 +187,7 @@ def check_resume_config(
         for key, old, new in differences
         if not _under(key, RESUME_MAY_CHANGE)
         and not (old is MISSING and _under(key, RESUME_MAY_ADD))
-        and not _added_switched_off(old, new)
+        and not _added_as_before(key, old, new)
     ]
     if refused:
 

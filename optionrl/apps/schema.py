@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from optionrl.modules.networks import DEFAULT_HIDDEN
 from optionrl.train.collectors import BACKENDS
+from optionrl.train.settings import OPTIMIZERS, OptimizerSettings
 
 
 class ConfigError(ValueError):
@@ -64,6 +65,20 @@ class LoggerConfig:
 
 
 @dataclass
+class OptimizerConfig:
+    """``algo.optimizer``: the torch optimiser over the algorithm's param groups, each at its own
+    learning rate (``lr``, ``critic_lr``, ``termination_lr``). A null hyperparameter is the named
+    optimiser's torch default; one the optimiser does not take is refused
+    (:class:`~optionrl.train.settings.OptimizerSettings`)."""
+
+    name: str = "adam"  # adam | adamw | sgd; adam at torch's defaults: every run's until now
+    betas: list[float] | None = None  # adam, adamw: [beta1, beta2]; null: [0.9, 0.999]
+    eps: float | None = None  # adam, adamw: added to the denominator; null: 1e-8
+    weight_decay: float | None = None  # null: 0 (adam, sgd), 0.01 (adamw: decoupled)
+    momentum: float | None = None  # sgd: heavy-ball momentum; null: 0 (plain SGD)
+
+
+@dataclass
 class AlgoConfig:
     """Keys every algorithm preset sets (the schema of flat ``algo=ppo``: no option keys)."""
 
@@ -77,6 +92,7 @@ class AlgoConfig:
     epochs: int = 10
     minibatch_size: int | None = 256
     max_grad_norm: float | None = 0.5
+    optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
     loss: Any = None
     # {loss coefficient: {start, end, frames}}: linear in frames (optionrl/train/coefficients.py)
     coefficient_schedule: Any = None
@@ -146,6 +162,10 @@ def _unit(v: Any) -> bool:
     return 0.0 <= v <= 1.0
 
 
+def _betas(v: Any) -> bool:
+    return len(v) == 2 and all(0.0 <= b < 1.0 for b in v)
+
+
 def _ray_address(v: Any) -> bool:
     return v == "auto" or v.startswith("ray://") or v.rpartition(":")[2].isdigit()
 
@@ -176,6 +196,11 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "algo.epochs": (_at_least(1), ">= 1"),
     "algo.minibatch_size": (_at_least(1), ">= 1 or null (the whole batch)"),
     "algo.max_grad_norm": (_positive, "a finite number > 0 or null (no clipping)"),
+    "algo.optimizer.name": (lambda v: v in OPTIMIZERS, f"one of {', '.join(OPTIMIZERS)}"),
+    "algo.optimizer.betas": (_betas, "two numbers in [0, 1) or null (torch's default)"),
+    "algo.optimizer.eps": (_positive, "a finite number > 0 or null (torch's default)"),
+    "algo.optimizer.weight_decay": (_at_least(0.0), ">= 0 or null (torch's default)"),
+    "algo.optimizer.momentum": (_at_least(0.0), ">= 0 or null (torch's default: 0)"),
     "algo.n_options": (_at_least(1), ">= 1"),
     "algo.epsilon": (_unit, "in [0, 1]"),
     "algo.deliberation_cost": (_at_least(0.0), ">= 0 or null (no deliberation cost)"),
@@ -186,18 +211,32 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
 
 def check_ranges(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` naming the first key of :data:`RANGES` (or a hidden width) whose
-    value is out of range (NaN is out of every range)."""
+    value is out of range (NaN is out of every range), or an ``algo.optimizer`` hyperparameter
+    its optimiser does not take (:func:`optimizer_settings`)."""
     for key, (rule, expected) in RANGES.items():
         value = OmegaConf.select(cfg, key)
         if value is None:
             continue
         if (isinstance(value, float) and math.isnan(value)) or not rule(value):
             raise ConfigError(f"{key} must be {expected}, got {value!r}")
+    optimizer_settings(cfg)
     hidden = list(OmegaConf.select(cfg, "algo.hidden") or [])
     if not hidden or any(width < 1 for width in hidden):
         raise ConfigError(
             f"algo.hidden must list layer widths >= 1 (e.g. [64, 64]), got {hidden!r}"
         )
+
+
+def optimizer_settings(cfg: DictConfig) -> OptimizerSettings:
+    """The learner's optimiser of ``algo.optimizer``, or :class:`ConfigError` naming the key
+    (an unknown name, a hyperparameter the named optimiser does not take); without the key (a
+    checkpoint's config from before it existed), the default: Adam at torch's defaults."""
+    section = OmegaConf.select(cfg, "algo.optimizer")
+    values = {} if section is None else OmegaConf.to_container(section, resolve=True)
+    try:
+        return OptimizerSettings(**values)
+    except ValueError as err:  # (its message names the key)
+        raise ConfigError(str(err)) from err
 
 
 def check_budget(cfg: DictConfig) -> None:

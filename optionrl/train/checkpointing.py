@@ -166,7 +166,7 @@ class Checkpointing:
         change, fine-tuning): its model (policy, critic, option heads) and, if ``task_state``,
         what the env takes of its env task state (the running normalisation statistics, a
         curriculum's level; ``load_warm_start_state`` in ``task_hooks``). Nothing else: the run
-        keeps its own fresh Adam state, frame and task counters, RNG streams and first stage,
+        keeps its own fresh optimiser state, frame and task counters, RNG streams and first stage,
         so it counts from 0 after the change. Clear errors (naming ``source``) if the
         checkpoint does not fit, before any training."""
         if self.frames:

@@ -31,14 +31,13 @@ def loss_total(loss_td: TensorDictBase) -> torch.Tensor:
 class Learner:
     """Owns the optimiser of one run and turns a collected batch into updates.
 
-    The optimiser is Adam over ``algorithm.param_groups`` (each group's own learning rate),
-    with ``foreach=True``: one multi-tensor kernel per step, the same numbers as the per-tensor
-    loop.
+    The optimiser is ``settings.optimizer``'s (:class:`~optionrl.train.settings.OptimizerSettings`:
+    Adam by default) over ``algorithm.param_groups``, each group at its own learning rate.
     """
 
     def __init__(self, algorithm: Algorithm, settings: TrainSettings) -> None:
         self.algorithm, self.settings = algorithm, settings
-        self.optimizer = torch.optim.Adam(algorithm.param_groups, foreach=True)
+        self.optimizer = settings.optimizer.build(algorithm.param_groups)
 
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
         """Advantages on the batch, then ``epochs`` passes of shuffled minibatches; the mean
@@ -64,7 +63,7 @@ class Learner:
                 grad_norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
                 if not torch.isfinite(grad_norm):
                     # a NaN/Inf loss or gradient (e.g. from a diverged simulation) must never
-                    # reach the weights or Adam's moments: drop this minibatch's update
+                    # reach the weights or the optimiser's state: drop this minibatch's update
                     skipped += 1
                     continue
                 self.optimizer.step()

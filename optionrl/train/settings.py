@@ -1,13 +1,71 @@
-"""The training loop's settings (:class:`TrainSettings`) and the compile switch they carry."""
+"""The training loop's settings (:class:`TrainSettings`, with the learner's
+:class:`OptimizerSettings`) and the compile switch they carry."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, fields
+from typing import Any
 
+import torch
 from torchrl.envs import EnvBase
 
 from optionrl.train.collectors import BACKENDS, WORKER_BACKENDS
+
+#: The optimisers ``algo.optimizer.name`` selects, and the hyperparameters (besides each param
+#: group's own ``lr``) each one takes from :class:`OptimizerSettings`.
+OPTIMIZERS: dict[str, tuple[type[torch.optim.Optimizer], tuple[str, ...]]] = {
+    "adam": (torch.optim.Adam, ("betas", "eps", "weight_decay")),
+    "adamw": (torch.optim.AdamW, ("betas", "eps", "weight_decay")),
+    "sgd": (torch.optim.SGD, ("momentum", "weight_decay")),
+}
+
+
+@dataclass(frozen=True)
+class OptimizerSettings:
+    """The learner's optimiser (``algo.optimizer``): a torch optimiser over the algorithm's
+    param groups, each group at its own learning rate (``lr``, ``critic_lr``,
+    ``termination_lr``: :func:`~optionrl.train.algorithms.option_param_groups`).
+
+    A hyperparameter left at None is the named optimiser's torch default (Adam and AdamW:
+    ``betas=(0.9, 0.999)``, ``eps=1e-8``; ``weight_decay`` 0 for Adam and SGD, 0.01 for
+    AdamW; SGD's ``momentum`` 0), so the default, ``adam`` with none set, is the optimiser
+    every run had before the choice existed. Setting one the optimiser does not take
+    (``betas`` for ``sgd``) is refused, not ignored.
+    """
+
+    name: str = "adam"
+    betas: tuple[float, float] | None = None
+    eps: float | None = None
+    weight_decay: float | None = None
+    momentum: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.betas is not None:  # (a config's list)
+            object.__setattr__(self, "betas", tuple(self.betas))
+        if self.name not in OPTIMIZERS:
+            raise ValueError(
+                f"algo.optimizer.name must be one of {tuple(OPTIMIZERS)}, got {self.name!r}"
+            )
+        takes = OPTIMIZERS[self.name][1]
+        for key, value in self.hyperparameters().items():
+            if key not in takes:
+                raise ValueError(
+                    f"algo.optimizer.{key}={value!r} is not a hyperparameter of "
+                    f"algo.optimizer.name={self.name} (it takes {', '.join(takes)}); drop it "
+                    "or choose an optimiser that takes it"
+                )
+
+    def hyperparameters(self) -> dict[str, Any]:
+        """The hyperparameters that are set (not None), as the torch optimiser takes them."""
+        values = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "name"}
+        return {k: v for k, v in values.items() if v is not None}
+
+    def build(self, param_groups: Iterable[dict[str, Any]]) -> torch.optim.Optimizer:
+        """The optimiser over ``param_groups``, with ``foreach=True``: one multi-tensor kernel
+        per step, the same numbers as the per-tensor loop."""
+        optimizer_class = OPTIMIZERS[self.name][0]
+        return optimizer_class(param_groups, **self.hyperparameters(), foreach=True)
 
 
 @dataclass
@@ -48,6 +106,8 @@ class TrainSettings:
     #: see :func:`enable_compile`.
     compile: bool = False
     seed: int = 0
+    #: The learner's optimiser (default: Adam at torch's defaults).
+    optimizer: OptimizerSettings = field(default_factory=OptimizerSettings)
     #: ``(num_envs, seed) -> env`` building one worker's env (needed by ``multi`` and ``ray``;
     #: set by ``optionrl.apps.experiment.build_experiment``).
     worker_env: Callable[[int, int], EnvBase] | None = field(default=None, repr=False)
