@@ -3,6 +3,7 @@
 Public API::
 
     Trainer, TrainSettings, evaluate          # optionrl.train.trainer, .settings, .evaluation
+    OptimizerSettings                         # optionrl.train.settings (TrainSettings.optimizer)
     Algorithm, build_option_algorithm, build_ppo_algorithm
     save_checkpoint, load_checkpoint, CheckpointError
     episode_stats, option_stats
@@ -15,13 +16,14 @@ from optionrl.train.checkpoint import CheckpointError, load_checkpoint, save_che
 from optionrl.train.diagnostics import episode_stats, option_stats
 from optionrl.train.evaluation import evaluate
 from optionrl.train.loggers import make_logger, read_csv_scalar
-from optionrl.train.settings import TrainSettings
+from optionrl.train.settings import OptimizerSettings, TrainSettings
 from optionrl.train.task_hooks import collect_task_state, restore_task_state, task_metrics
 from optionrl.train.trainer import Trainer
 
 __all__ = [
     "Algorithm",
     "CheckpointError",
+    "OptimizerSettings",
     "TrainSettings",
     "Trainer",
     "build_option_algorithm",
