@@ -8,6 +8,7 @@ import json
 import math
 import os
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -23,15 +24,45 @@ from optionrl_envs.snake.config import PRESETS
 
 DPI = 150
 REPO = Path(__file__).resolve().parents[1]
+#: What every ``--quick`` output says of itself: the metrics JSON (``quick_run``), the figures
+#: (stamped) and the console. A quick run checks that the script works end to end; its settings
+#: (seconds of simulation, a few thousand frames) are too small for any number to be read as the
+#: full run's, and some come out with the opposite sign.
+QUICK_NOTE = (
+    "--quick: a smoke test of the script, not a measurement; its numbers may differ from the "
+    "full run's in size and sign"
+)
+
+
+class _QuickRun:
+    """Whether the script this process runs was started with ``--quick`` (set by
+    :class:`FigureScriptParser` each time it parses: one script run per process, as
+    ``python examples/<script>.py``; the tests reset it between tests, tests/conftest.py)."""
+
+    active = False
+
+
+class FigureScriptParser(argparse.ArgumentParser):
+    """The figure scripts' parser: parsing ``--quick`` marks the run's outputs as a smoke test
+    (:data:`QUICK_NOTE`, in :func:`write_metrics`, :func:`save_figure` and on stderr)."""
+
+    def parse_args(self, *args: Any, **kwargs: Any) -> argparse.Namespace:
+        parsed = super().parse_args(*args, **kwargs)
+        _QuickRun.active = bool(getattr(parsed, "quick", False))
+        if _QuickRun.active:
+            print(QUICK_NOTE, file=sys.stderr)
+        return parsed
 
 
 def make_parser(name: str, description: str, quick: bool = True) -> argparse.ArgumentParser:
     """Parser with the options the figure scripts share: ``--out`` and (if ``quick``, for the
     scripts that compute something) ``--quick``."""
-    parser = argparse.ArgumentParser(prog=f"{name}.py", description=description)
+    parser = FigureScriptParser(prog=f"{name}.py", description=description)
     parser.add_argument("--out", type=Path, default=Path("outputs") / name, help="output directory")
     if quick:
-        parser.add_argument("--quick", action="store_true", help="tiny run (seconds) for tests")
+        parser.add_argument(
+            "--quick", action="store_true", help=f"tiny run for tests ({QUICK_NOTE})"
+        )
     return parser
 
 
@@ -47,16 +78,32 @@ def add_snake_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def save_figure(fig: plt.Figure, path: Path) -> None:
-    """Write ``fig`` as a PNG at :data:`DPI` with a tight layout and close it."""
+    """Write ``fig`` as a PNG at :data:`DPI` with a tight layout and close it; a ``--quick``
+    run's figure is stamped with :data:`QUICK_NOTE`."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
+    if _QuickRun.active:
+        fig.text(
+            0.5,
+            0.5,
+            "--quick: not a measurement",
+            ha="center",
+            va="center",
+            fontsize=28,
+            color="red",
+            alpha=0.35,
+            rotation=20,
+        )
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
 
 def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
     """Write ``metrics`` as indented JSON (non-finite floats become null), atomically: a reader
-    (or a process killed mid-write) sees the old file or the new one, never a truncated one."""
+    (or a process killed mid-write) sees the old file or the new one, never a truncated one. A
+    ``--quick`` run's metrics carry ``quick_run`` = :data:`QUICK_NOTE`."""
+    if _QuickRun.active:
+        metrics = {"quick_run": QUICK_NOTE, **metrics}
 
     def clean(value: Any) -> Any:
         if isinstance(value, dict):

@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import write_metrics
+from _common import FigureScriptParser, write_metrics
 
 from optionrl.train.checkpoint import load_checkpoint
 from optionrl.train.loggers import read_csv_scalar
@@ -57,7 +57,7 @@ def study_parser(prog: str, doc: str, frames: int, seeds: Sequence[int]) -> argp
     """The command line every study shares: ``run | report``, ``--root``, ``--out``,
     ``--frames``, ``--seeds``, ``--jobs`` and ``--max-minutes`` (the module docstring ``doc``
     is the help); parse with :func:`parse_study_args`."""
-    parser = argparse.ArgumentParser(
+    parser = FigureScriptParser(
         prog=prog,
         description=doc.splitlines()[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,

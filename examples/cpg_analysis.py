@@ -14,7 +14,6 @@ Usage: ``python examples/cpg_analysis.py [--out outputs/cpg_analysis] [--quick]`
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 from pathlib import Path
@@ -24,6 +23,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from _common import FigureScriptParser, save_figure, write_metrics
 
 from optionrl_envs.cpg import TABLE_I, MatsuokaParams
 from optionrl_envs.cpg.analysis import (
@@ -36,7 +36,6 @@ from optionrl_envs.cpg.analysis import (
 
 KF_VALUES = (0.45, 0.6, 0.75, 0.9, 1.0, 1.05)
 SAMPLE_DT = 0.01
-DPI = 150
 
 
 def measure_frequencies(params: MatsuokaParams, duration: float, settle: float) -> dict:
@@ -94,9 +93,7 @@ def plot_bias(res: dict, path: Path) -> None:
     ax.set_ylabel(r"bias of $\psi$ (time average over whole periods)")
     ax.set_title("Fig. bias: primitive Matsuoka oscillator (Table I)")
     ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_frequency(res: dict, path: Path) -> None:
@@ -112,9 +109,7 @@ def plot_frequency(res: dict, path: Path) -> None:
     ax.set_title(f"Frequency vs $K_f$ (fitted $T \\propto K_f^{{{res['exponent']:.3f}}}$)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_waveforms(t: np.ndarray, psi: np.ndarray, lags: np.ndarray, hz: float, path: Path) -> None:
@@ -133,13 +128,11 @@ def plot_waveforms(t: np.ndarray, psi: np.ndarray, lags: np.ndarray, hz: float, 
     )
     ax.legend(ncol=psi.shape[1], fontsize=8, loc="upper center")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = FigureScriptParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/cpg_analysis"))
     parser.add_argument("--quick", action="store_true", help="shorter runs, fewer bias points")
     args = parser.parse_args(argv)
@@ -166,7 +159,7 @@ def main(argv: list[str] | None = None) -> dict:
         "phase_lag_deg": [float(x) for x in lags],
         "quick": args.quick,
     }
-    (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    write_metrics(args.out / "metrics.json", metrics)
     print(json.dumps(metrics, indent=2))
     return metrics
 

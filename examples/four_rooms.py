@@ -21,7 +21,6 @@ room after ``--goal-change-every`` episodes and every agent must re-learn. Write
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import time
@@ -32,7 +31,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import save_figure, write_metrics
+from _common import FigureScriptParser, save_figure, write_metrics
 from _runs import bootstrap_ci, mean_interval, run_dir_override
 
 from optionrl.apps.train import compose_config, run
@@ -100,7 +99,7 @@ def plot_agent(
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = FigureScriptParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny budget (for tests)")
     parser.add_argument("--out", type=Path, default=Path("outputs/four_rooms"))
     parser.add_argument("--frames", type=int, default=150_000)

@@ -22,7 +22,6 @@ continued, ``resume=auto``), then reads beta(s, w) of the last checkpoint at eve
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -32,7 +31,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
-from _common import save_figure, write_metrics
+from _common import FigureScriptParser, save_figure, write_metrics
 from _runs import run_dir_override
 
 from optionrl.apps.experiment import load_policy
@@ -126,7 +125,7 @@ def plot_maps(per_seed: dict[int, np.ndarray], path: Path, title: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = FigureScriptParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", type=Path, default=Path("outputs/four_rooms_termination"))
     parser.add_argument("--out", type=Path, help="figure and metrics (default: --root)")
     parser.add_argument("--arm", default="oc", help="name of the arm (its folder under --out)")

@@ -12,7 +12,6 @@ Writes ``pendulum.png`` and ``metrics.json`` into ``--out``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import save_figure, write_metrics
+from _common import FigureScriptParser, save_figure, write_metrics
 
 from optionrl.apps.train import compose_config, run
 from optionrl.train.loggers import read_csv_scalar
@@ -37,7 +36,7 @@ def frames_to_reach(curve: np.ndarray, target: float) -> float | None:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = FigureScriptParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny budget (for tests)")
     parser.add_argument("--out", type=Path, default=Path("outputs/pendulum"))
     parser.add_argument("--frames", type=int, default=200_000)

@@ -28,7 +28,7 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import save_figure, write_metrics
+from _common import FigureScriptParser, save_figure, write_metrics
 
 from optionrl.train.loggers import read_csv_scalar
 
@@ -203,9 +203,8 @@ def option_health_summary(s: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    import argparse
 
-    parser = argparse.ArgumentParser(prog="training_curves.py", description=__doc__.split("\n")[0])
+    parser = FigureScriptParser(prog="training_curves.py", description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=Path, nargs="+", required=True, help="run directories")
     parser.add_argument("--labels", nargs="+", help="legend labels (default: directory names)")
     parser.add_argument("--out", type=Path, default=Path("outputs") / "training_curves")

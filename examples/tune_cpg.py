@@ -22,7 +22,6 @@ Usage: ``python examples/tune_cpg.py [--out DIR] [--quick] [--generations N] [--
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 from collections.abc import Callable, Sequence
@@ -34,6 +33,7 @@ import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from _common import FigureScriptParser
 
 from optionrl_envs.cpg import TABLE_I, MatsuokaParams, oscillation_slacks
 from optionrl_envs.snake import SnakeConfig, SnakeSim, build_model
@@ -224,7 +224,7 @@ def plot_history(history: list[dict], table_i_fitness: float, path: Path) -> Non
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = FigureScriptParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/tune_cpg"))
     parser.add_argument("--quick", action="store_true", help="popsize 4, 2 generations, T = 0.5 s")
     parser.add_argument("--generations", type=int, default=25)

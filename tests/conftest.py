@@ -37,3 +37,14 @@ def options_study_script():
 def runs_module():
     """``examples/_runs.py`` (the studies' job queue) as a module."""
     yield from _example("_runs")
+
+
+@pytest.fixture(autouse=True)
+def _one_script_run_per_test():
+    """A figure script's ``--quick`` marks the outputs of the rest of its process
+    (``examples/_common.py``, ``_QuickRun``: one script run per process); tests run many in one,
+    so each test starts as a fresh process would, unmarked."""
+    yield
+    common = sys.modules.get("_common")
+    if common is not None:
+        common._QuickRun.active = False
