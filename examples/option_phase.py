@@ -61,10 +61,10 @@ from scipy.signal import hilbert  # scipy comes with dm-control
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from optionrl import keys
+from optionrl.apps.algorithms import OPTION_ALGORITHMS
 from optionrl.apps.experiment import load_policy
 from optionrl.apps.train import seed_everything
 from optionrl.normalization import freeze_normalization
-from optionrl.train.algorithms import OPTION_ALGORITHMS
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.diagnostics import option_stats
 

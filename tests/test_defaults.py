@@ -28,12 +28,12 @@ from optionrl import (
     PPOCLoss,
     build_option_agent,
 )
+from optionrl.apps.algorithms import OPTION_ALGORITHMS
 from optionrl.apps.experiment import Experiment, build_experiment
 from optionrl.apps.options import with_option_count
 from optionrl.apps.train import compose_config
 from optionrl.modules import ObservationMLP, OptionConditionedMLP
 from optionrl.modules.networks import DEFAULT_HIDDEN
-from optionrl.train.algorithms import OPTION_ALGORITHMS
 
 #: The loss class each option algorithm's preset builds.
 LOSS_OF = {

@@ -34,11 +34,11 @@ from torchrl.envs import ExplorationType, GymEnv, TransformedEnv, set_exploratio
 from torchrl.objectives import ClipPPOLoss
 
 from optionrl import PPOCLoss, build_option_agent, make_option_transforms
+from optionrl.apps.algorithms import build_ppo_algorithm
 from optionrl.apps.experiment import build_experiment
 from optionrl.apps.train import compose_config, run
 from optionrl.modules.intra_option import MultiCategorical as MultiCategoricalDist
 from optionrl.modules.intra_option import action_layout
-from optionrl.train.algorithms import build_ppo_algorithm
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
 

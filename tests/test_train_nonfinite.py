@@ -6,7 +6,7 @@ from tensordict import TensorDict
 from torch import nn
 
 from optionrl.stages import Stage, StageSchedule
-from optionrl.train.algorithms import Algorithm
+from optionrl.train.algorithm import Algorithm
 from optionrl.train.settings import TrainSettings
 from optionrl.train.trainer import Trainer
 

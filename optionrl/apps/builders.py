@@ -24,11 +24,7 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
-from optionrl.apps.options import OptionTable
-from optionrl.apps.schema import ConfigError
-from optionrl.normalization import ObservationNormalization, RewardScaling
-from optionrl.stages import StageSchedule
-from optionrl.train.algorithms import (
+from optionrl.apps.algorithms import (
     ALGORITHMS,
     Algorithm,
     build_option_algorithm,
@@ -36,6 +32,10 @@ from optionrl.train.algorithms import (
     env_action_spec,
     observation_shapes,
 )
+from optionrl.apps.options import OptionTable
+from optionrl.apps.schema import ConfigError
+from optionrl.normalization import ObservationNormalization, RewardScaling
+from optionrl.stages import StageSchedule
 from optionrl.train.coefficients import coefficient_schedules
 from optionrl.train.env_checks import FiniteObservations
 from optionrl.transforms import float64_transforms, make_option_transforms

@@ -18,16 +18,16 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl.envs import EnvBase
 
+from optionrl.apps.algorithms import (
+    Algorithm,
+    check_env_matches,
+    check_policy_on_env,
+)
 from optionrl.apps.builders import build_algorithm, build_env, build_schedule, compat_signature
 from optionrl.apps.options import OptionTable
 from optionrl.apps.schema import optimizer_settings
 from optionrl.apps.trust import check_trusted_config
 from optionrl.stages import StageSchedule
-from optionrl.train.algorithms import (
-    Algorithm,
-    check_env_matches,
-    check_policy_on_env,
-)
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint
 from optionrl.train.settings import TrainSettings
 from optionrl.train.task_hooks import restore_task_state

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 from omegaconf import DictConfig, open_dict
 
+from optionrl.apps.algorithms import OPTION_ALGORITHMS
 from optionrl.apps.schema import ConfigError
-from optionrl.train.algorithms import OPTION_ALGORITHMS
 
 #: Options of an option algorithm on an env without an option feature table.
 DEFAULT_N_OPTIONS = 4

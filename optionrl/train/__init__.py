@@ -4,14 +4,15 @@ Public API::
 
     Trainer, TrainSettings, evaluate          # optionrl.train.trainer, .settings, .evaluation
     OptimizerSettings                         # optionrl.train.settings (TrainSettings.optimizer)
-    Algorithm, build_option_algorithm, build_ppo_algorithm
+    Algorithm                                 # optionrl.train.algorithm (built from a config
+                                              # by optionrl.apps.algorithms)
     save_checkpoint, load_checkpoint, CheckpointError
     episode_stats, option_stats
     collect_task_state, restore_task_state, task_metrics
     make_logger, read_csv_scalar
 """
 
-from optionrl.train.algorithms import Algorithm, build_option_algorithm, build_ppo_algorithm
+from optionrl.train.algorithm import Algorithm
 from optionrl.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from optionrl.train.diagnostics import episode_stats, option_stats
 from optionrl.train.evaluation import evaluate
@@ -26,8 +27,6 @@ __all__ = [
     "OptimizerSettings",
     "TrainSettings",
     "Trainer",
-    "build_option_algorithm",
-    "build_ppo_algorithm",
     "collect_task_state",
     "episode_stats",
     "evaluate",

@@ -17,7 +17,7 @@ from collections.abc import Callable
 import torch
 from tensordict import TensorDictBase
 
-from optionrl.train.algorithms import Algorithm
+from optionrl.train.algorithm import Algorithm
 from optionrl.train.settings import TrainSettings, enable_compile
 
 log = logging.getLogger(__name__)

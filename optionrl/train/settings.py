@@ -25,7 +25,7 @@ OPTIMIZERS: dict[str, tuple[type[torch.optim.Optimizer], tuple[str, ...]]] = {
 class OptimizerSettings:
     """The learner's optimiser (``algo.optimizer``): a torch optimiser over the algorithm's
     param groups, each group at its own learning rate (``lr``, ``critic_lr``,
-    ``termination_lr``: :func:`~optionrl.train.algorithms.option_param_groups`).
+    ``termination_lr``: :func:`~optionrl.apps.algorithms.option_param_groups`).
 
     A hyperparameter left at None is the named optimiser's torch default (Adam and AdamW:
     ``betas=(0.9, 0.999)``, ``eps=1e-8``; ``weight_decay`` 0 for Adam and SGD, 0.01 for

@@ -24,7 +24,7 @@ from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
 from optionrl.stages import StageSchedule
-from optionrl.train.algorithms import Algorithm
+from optionrl.train.algorithm import Algorithm
 from optionrl.train.checkpointing import Checkpointing, RunAborted
 from optionrl.train.coefficients import apply_coefficient_schedules
 from optionrl.train.collection import Collection

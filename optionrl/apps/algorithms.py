@@ -1,6 +1,7 @@
-"""What the trainer trains: acting policy, loss, advantage estimator and optimiser groups.
+"""Config to :class:`~optionrl.train.algorithm.Algorithm`: what the trainer trains, built from
+an ``algo`` config (the one place where algorithm settings become objects).
 
-The algorithms share one interface (:class:`Algorithm`):
+The algorithms share one interface (:class:`~optionrl.train.algorithm.Algorithm`):
 
 - the option algorithms ``ppoc``, ``oc``, ``dac``, ``moc``, ``ioc`` (interest PPOC) and
   ``ioc_oc`` (interest option-critic): an :class:`~optionrl.modules.OptionAgent`
@@ -15,11 +16,9 @@ The algorithms share one interface (:class:`Algorithm`):
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import TensorSpec
@@ -30,31 +29,10 @@ from torchrl.objectives import LossModule, ValueEstimators
 from optionrl.modules import OptionAgent, OptionFeature, build_option_agent
 from optionrl.modules.intra_option import action_layout, discrete_distribution
 from optionrl.modules.squashed_gaussian import TanhNormalActor
-from optionrl.train.coefficients import LinearSchedule
+from optionrl.train.algorithm import Algorithm
 
 OPTION_ALGORITHMS = ("ppoc", "oc", "dac", "moc", "ioc", "ioc_oc")
 ALGORITHMS = (*OPTION_ALGORITHMS, "ppo")
-
-
-@dataclass
-class Algorithm:
-    """Everything one training iteration needs.
-
-    ``model`` holds every learnable module (it is what checkpoints store); ``param_groups`` are
-    the optimiser groups (critic with its own step size, paper Sec. VI); ``agent`` is the option
-    agent stage schedules act on (None for flat PPO).
-    """
-
-    name: str
-    policy: nn.Module
-    model: nn.Module
-    loss: LossModule
-    advantage: Callable[[TensorDictBase], TensorDictBase]
-    param_groups: list[dict[str, Any]]
-    agent: OptionAgent | None = None
-    n_options: int | None = None
-    #: loss coefficients set from the frame count before each update (``coefficients.py``)
-    coefficient_schedules: dict[str, LinearSchedule] = field(default_factory=dict)
 
 
 def observation_shapes(env: EnvBase, observation_keys: Sequence[str]) -> dict[str, tuple]:
