@@ -35,6 +35,8 @@ ADVANTAGE = "advantage"
 VALUE_TARGET = "value_target"
 #: A_Omega(s_t, w_t) = Q_Omega(s_t, w_t) - V_Omega(s_t).
 OPTION_ADVANTAGE = "option_advantage"
+#: D(s), how differently the options act at s (:mod:`optionrl.objectives.diversity`).
+OPTION_DIVERSITY = "option_diversity"
 REWARD = "reward"
 DONE = "done"
 TERMINATED = "terminated"

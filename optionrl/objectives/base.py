@@ -21,6 +21,7 @@ from typing import Any, ClassVar, Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
@@ -66,21 +67,41 @@ class OptionLossBase(LossModule):
 
     @dataclass
     class _AcceptedKeys:
-        """Configurable tensordict keys (``set_keys(name=key)``)."""
+        """Configurable tensordict keys (``set_keys(name=key)``), with their defaults; those the
+        value estimator accepts too are forwarded to it.
 
-        advantage: str = keys.ADVANTAGE
-        value_target: str = keys.VALUE_TARGET
-        option_advantage: str = keys.OPTION_ADVANTAGE
-        action: str = keys.ACTION
-        sample_log_prob: str = keys.ACTION_LOG_PROB
-        option: str = keys.OPTION
-        prev_option: str = keys.PREV_OPTION
-        is_init: str = keys.IS_INIT
-        termination: str = keys.TERMINATION
-        option_log_prob: str = keys.OPTION_LOG_PROB
-        reward: str = keys.REWARD
-        done: str = keys.DONE
-        terminated: str = keys.TERMINATED
+        Attributes:
+            advantage: A_t, the estimator's output. Defaults to ``"advantage"``.
+            value_target: the critic's target. Defaults to ``"value_target"``.
+            option_advantage: Q(s_t, w_t) - V(s_t). Defaults to ``"option_advantage"``.
+            action: a_t. Defaults to the policy's ``action_key`` (``"action"``).
+            sample_log_prob: log pi_old(a_t | s_t, w_t). Defaults to the policy's
+                ``log_prob_key`` (``"action_log_prob"``).
+            option: w_t. Defaults to ``"option"``.
+            prev_option: w_{t-1}. Defaults to ``"prev_option"``.
+            is_init: an episode's first step. Defaults to ``"is_init"``.
+            termination: b_t, whether w_{t-1} terminated at s_t. Defaults to ``"termination"``.
+            option_log_prob: log pi_Omega,old(w_t | s_t). Defaults to ``"option_log_prob"``.
+            reward, done, terminated: read under ``"next"`` by the estimator. Default to
+                ``"reward"``, ``"done"``, ``"terminated"``.
+            option_diversity: D(s_{t+1}) of the estimator's diversity bonus, under ``"next"``.
+                Defaults to ``"option_diversity"``.
+        """
+
+        advantage: NestedKey = keys.ADVANTAGE
+        value_target: NestedKey = keys.VALUE_TARGET
+        option_advantage: NestedKey = keys.OPTION_ADVANTAGE
+        action: NestedKey = keys.ACTION
+        sample_log_prob: NestedKey = keys.ACTION_LOG_PROB
+        option: NestedKey = keys.OPTION
+        prev_option: NestedKey = keys.PREV_OPTION
+        is_init: NestedKey = keys.IS_INIT
+        termination: NestedKey = keys.TERMINATION
+        option_log_prob: NestedKey = keys.OPTION_LOG_PROB
+        reward: NestedKey = keys.REWARD
+        done: NestedKey = keys.DONE
+        terminated: NestedKey = keys.TERMINATED
+        option_diversity: NestedKey = keys.OPTION_DIVERSITY
 
     default_keys = _AcceptedKeys
     default_value_estimator = "option_gae"

@@ -81,6 +81,7 @@ from typing import Any, ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 from torch.distributions import Categorical
 from torch.nn.functional import one_hot
 
@@ -103,6 +104,7 @@ from optionrl.objectives.value import (
     behaviour_beta,
     gae_scan,
     gather_option,
+    unique_keys,
 )
 
 #: A^H_t, the GAE advantage of the high MDP (written by :class:`DACGAE`).
@@ -203,9 +205,17 @@ class DACGAE(OptionGAE):
 
     @dataclass
     class _AcceptedKeys(OptionGAE._AcceptedKeys):
-        master_advantage: str = MASTER_ADVANTAGE
-        prev_option: str = keys.PREV_OPTION
-        is_init: str = keys.IS_INIT
+        """OptionGAE's keys and DAC's, with their defaults.
+
+        Attributes:
+            master_advantage: A^H_t, written. Defaults to ``"master_advantage"``.
+            prev_option: w_{t-1}, read. Defaults to ``"prev_option"``.
+            is_init: an episode's first step, read. Defaults to ``"is_init"``.
+        """
+
+        master_advantage: NestedKey = MASTER_ADVANTAGE
+        prev_option: NestedKey = keys.PREV_OPTION
+        is_init: NestedKey = keys.IS_INIT
 
     default_keys = _AcceptedKeys
 
@@ -216,6 +226,17 @@ class DACGAE(OptionGAE):
                 f"policy), got {state_value!r}"
             )
         super().__init__(state_value=state_value, **kwargs)
+
+    def _read_keys(self) -> tuple[list[NestedKey], list[NestedKey]]:
+        """OptionGAE's entries, and V^H(s_t, w_{t-1})'s: w_{t-1}, is_init, beta(s_t, .)'s input."""
+        now, later = super()._read_keys()
+        tk = self.tensor_keys
+        return [*now, tk.prev_option, tk.is_init, *self.terms.termination.observation_keys], later
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        """OptionGAE's entries and ``master_advantage``."""
+        return unique_keys([*super().out_keys, self.tensor_keys.master_advantage])
 
     def master_value(
         self, tensordict: TensorDictBase, prev_option: torch.Tensor, is_init: torch.Tensor

@@ -26,8 +26,15 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 
 from optionrl.modules.protocols import IntraOptionPart
+
+
+def policy_observation_keys(policy: IntraOptionPart) -> list[NestedKey]:
+    """The entries pi(. | s, w) reads besides the option: its ``in_keys`` but ``option_key``
+    (what a caller that sets the option itself, for every option, must provide)."""
+    return [key for key in policy.in_keys if key != policy.option_key]
 
 
 @torch.no_grad()
@@ -52,7 +59,7 @@ def option_diversity(policy: IntraOptionPart, tensordict: TensorDictBase) -> tor
     if n_options < 2:
         return torch.zeros(batch)
     first, second = torch.triu_indices(n_options, n_options, offset=1)
-    observation_keys = [k for k in policy.in_keys if k != policy.option_key]
+    observation_keys = policy_observation_keys(policy)
 
     def pair_dist(options: torch.Tensor) -> torch.distributions.Distribution:
         pairs = options.numel()

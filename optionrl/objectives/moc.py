@@ -104,6 +104,7 @@ from optionrl.modules.protocols import (
 )
 from optionrl.objectives import terms
 from optionrl.objectives.base import OptionLossBase
+from optionrl.objectives.diversity import policy_observation_keys
 from optionrl.objectives.ppoc import PPOCLoss
 from optionrl.objectives.value import (
     Behaviour,
@@ -112,6 +113,7 @@ from optionrl.objectives.value import (
     continuation_value,
     gather_option,
     state_value,
+    unique_keys,
 )
 
 #: log pi_old(a_t | s_t, w) for every option w, [*B, K].
@@ -143,8 +145,7 @@ def all_options_dist(
 ) -> tuple[torch.distributions.Distribution, torch.Tensor]:
     """pi(. | s_t, w) for every option w (batch [*B, K]) and the action a_t repeated over w."""
     n_options = policy.n_options
-    obs_keys = [k for k in policy.in_keys if k != policy.option_key]
-    expanded = expand_options(tensordict, [*obs_keys, action_key], n_options)
+    expanded = expand_options(tensordict, [*policy_observation_keys(policy), action_key], n_options)
     device = tensordict.get(action_key).device
     expanded.set(policy.option_key, option_grid(tensordict.batch_size, n_options, device))
     return policy.get_dist(expanded), expanded.get(action_key)
@@ -213,15 +214,28 @@ class MOCEstimator(OptionGAE):
 
     @dataclass
     class _AcceptedKeys(OptionGAE._AcceptedKeys):
-        prev_option: str = keys.PREV_OPTION
-        is_init: str = keys.IS_INIT
-        action: str = keys.ACTION
-        sample_log_prob: str = keys.ACTION_LOG_PROB
-        multi_action_log_prob: str = MULTI_ACTION_LOG_PROB
-        option_posterior: str = OPTION_POSTERIOR
-        prev_option_posterior: str = PREV_OPTION_POSTERIOR
-        multi_advantage: str = MULTI_ADVANTAGE
-        multi_value_target: str = MULTI_VALUE_TARGET
+        """OptionGAE's keys and MOC's, with their defaults.
+
+        Attributes:
+            prev_option: w_{t-1}, read. Defaults to ``"prev_option"``.
+            is_init: an episode's first step, read. Defaults to ``"is_init"``.
+            action: a_t, read. Defaults to the policy's ``action_key`` (``"action"``).
+            sample_log_prob: log pi_old(a_t | s_t, w_t), read. Defaults to the policy's
+                ``log_prob_key`` (``"action_log_prob"``).
+            multi_action_log_prob, option_posterior, prev_option_posterior, multi_advantage,
+                multi_value_target: the [*B, K] entries of the class docstring, written.
+                Default to their names.
+        """
+
+        prev_option: NestedKey = keys.PREV_OPTION
+        is_init: NestedKey = keys.IS_INIT
+        action: NestedKey = keys.ACTION
+        sample_log_prob: NestedKey = keys.ACTION_LOG_PROB
+        multi_action_log_prob: NestedKey = MULTI_ACTION_LOG_PROB
+        option_posterior: NestedKey = OPTION_POSTERIOR
+        prev_option_posterior: NestedKey = PREV_OPTION_POSTERIOR
+        multi_advantage: NestedKey = MULTI_ADVANTAGE
+        multi_value_target: NestedKey = MULTI_VALUE_TARGET
 
     default_keys = _AcceptedKeys
 
@@ -255,6 +269,36 @@ class MOCEstimator(OptionGAE):
             option_policy=agent.option_policy,
             state_value=state_value,
             behaviour=behaviour,
+        )
+
+    def _read_keys(self) -> tuple[list[NestedKey], list[NestedKey]]:
+        """OptionGAE's entries, and the posteriors' and log-probabilities': w_{t-1}, is_init,
+        a_t, its stored log-probability, the inputs of pi(. | s_t, w) and beta(s_t, .)."""
+        now, later = super()._read_keys()
+        tk = self.tensor_keys
+        return [
+            *now,
+            tk.prev_option,
+            tk.is_init,
+            tk.action,
+            tk.sample_log_prob,
+            *policy_observation_keys(self.policy),
+            *self.terms.termination.observation_keys,
+        ], later
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        """OptionGAE's entries and the five per-option ones."""
+        tk = self.tensor_keys
+        return unique_keys(
+            [
+                *super().out_keys,
+                tk.multi_action_log_prob,
+                tk.option_posterior,
+                tk.prev_option_posterior,
+                tk.multi_advantage,
+                tk.multi_value_target,
+            ]
         )
 
     def _behaviour_option_probs(self, tensordict: TensorDictBase, q: torch.Tensor) -> torch.Tensor:

@@ -42,12 +42,14 @@ Input: a tensordict whose last batch dimension is time (TorchRL collector layout
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, fields
 from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 
 from optionrl import keys
@@ -61,7 +63,7 @@ from optionrl.modules.protocols import (
     TerminationPart,
     check_part,
 )
-from optionrl.objectives.diversity import option_diversity
+from optionrl.objectives.diversity import option_diversity, policy_observation_keys
 
 StateValueMode = Literal["policy", "max"]
 STATE_VALUE_MODES: tuple[str, ...] = ("policy", "max")
@@ -194,6 +196,36 @@ def observations(tensordict: TensorDictBase, obs_keys: Sequence[str]) -> list[to
     return [tensordict.get(k) for k in obs_keys]
 
 
+def unique_keys(entries: Iterable[NestedKey]) -> list[NestedKey]:
+    """``entries`` unravelled (``("next", ("a", "b"))`` -> ``("next", "a", "b")``), each once,
+    in first-seen order: the form of a module's ``in_keys`` / ``out_keys``.
+
+    Examples:
+        >>> unique_keys(["option", ("next", "reward"), ("next", ("reward",)), "option"])
+        ['option', ('next', 'reward')]
+    """
+    return list(dict.fromkeys(unravel_key(key) for key in entries))
+
+
+def next_keys(entries: Iterable[NestedKey]) -> list[NestedKey]:
+    """``entries`` under the ``"next"`` sub-tensordict (s_{t+1}'s step)."""
+    return [("next", key) for key in entries]
+
+
+def check_set_keys(owner: object, accepted: type, given: dict[str, NestedKey]) -> None:
+    """Raise ``ValueError`` unless every name in ``given`` is a field of the ``accepted``
+    dataclass and every value a tensordict key (a string or a tuple of strings)."""
+    names = [field.name for field in fields(accepted)]
+    for name, value in given.items():
+        if name not in names:
+            raise ValueError(
+                f"{name} is not an accepted key of {type(owner).__name__}; accepted: {names}"
+            )
+        nested = isinstance(value, tuple) and bool(value) and all(isinstance(p, str) for p in value)
+        if not (isinstance(value, str) or nested):
+            raise ValueError(f"{name}: a tensordict key is a str or a tuple of str, got {value!r}")
+
+
 class OptionValueTerms(nn.Module):
     """Q(s,.), beta(s, w), pi_Omega(.|s) and V(s) from the agent's networks at explicit states.
 
@@ -264,12 +296,17 @@ def behaviour_beta(
     )
 
 
-class OptionGAE(nn.Module):
+class OptionGAE(TensorDictModuleBase):
     """Option-aware GAE; see the module docstring for the equations.
 
     Writes ``advantage`` A_t, ``value_target`` A_t + Q(s_t, w_t) and ``option_advantage``
     Q(s_t, w_t) - V(s_t) (all [*B, T, 1]) into the input, in place, as TorchRL's ``GAE`` does.
     The losses build it with ``loss.make_value_estimator(gamma=..., lmbda=...)``.
+
+    A TensorDict module as TorchRL's estimators (``ValueEstimatorBase``): :attr:`in_keys` are
+    the entries it reads (the networks' observations at s_t and s_{t+1}, the option, the
+    ``("next", ...)`` reward, done and terminated), :attr:`out_keys` those it writes; both follow
+    :meth:`set_keys`.
 
     Args:
         gamma: discount.
@@ -303,13 +340,30 @@ class OptionGAE(nn.Module):
 
     @dataclass
     class _AcceptedKeys:
-        advantage: str = keys.ADVANTAGE
-        value_target: str = keys.VALUE_TARGET
-        option_advantage: str = keys.OPTION_ADVANTAGE
-        option: str = keys.OPTION
-        reward: str = keys.REWARD
-        done: str = keys.DONE
-        terminated: str = keys.TERMINATED
+        """The tensordict keys :meth:`set_keys` configures, with their defaults.
+
+        Attributes:
+            advantage: A_t, written. Defaults to ``"advantage"``.
+            value_target: A_t + Q(s_t, w_t), the critic's target, written. Defaults to
+                ``"value_target"``.
+            option_advantage: Q(s_t, w_t) - V(s_t), written. Defaults to
+                ``"option_advantage"``.
+            option: w_t, read. Defaults to ``"option"``.
+            reward, done, terminated: read under ``"next"``. Default to ``"reward"``,
+                ``"done"``, ``"terminated"``.
+            option_diversity: D(s_{t+1}) of the diversity bonus, written under ``"next"`` (and
+                reused if present) when ``diversity_bonus`` > 0. Defaults to
+                ``"option_diversity"``.
+        """
+
+        advantage: NestedKey = keys.ADVANTAGE
+        value_target: NestedKey = keys.VALUE_TARGET
+        option_advantage: NestedKey = keys.OPTION_ADVANTAGE
+        option: NestedKey = keys.OPTION
+        reward: NestedKey = keys.REWARD
+        done: NestedKey = keys.DONE
+        terminated: NestedKey = keys.TERMINATED
+        option_diversity: NestedKey = keys.OPTION_DIVERSITY
 
     default_keys = _AcceptedKeys
 
@@ -388,14 +442,45 @@ class OptionGAE(nn.Module):
             behaviour=behaviour,
         )
 
-    def set_keys(self, **kwargs: str) -> None:
+    def set_keys(self, **kwargs: NestedKey) -> None:
+        """Rename entries (``name=key``, names of :class:`_AcceptedKeys`); checked first, so a
+        bad name or key changes nothing."""
+        check_set_keys(self, self._AcceptedKeys, kwargs)
         for name, value in kwargs.items():
-            if name not in self._AcceptedKeys.__dataclass_fields__:
-                raise ValueError(
-                    f"{name} is not an accepted key of OptionGAE; accepted: "
-                    f"{list(self._AcceptedKeys.__dataclass_fields__)}"
-                )
-            setattr(self.tensor_keys, name, value)
+            setattr(self.tensor_keys, name, unravel_key(value))
+
+    def _read_keys(self) -> tuple[list[NestedKey], list[NestedKey]]:
+        """(entries read at s_t's step, entries read under ``"next"``): what :attr:`in_keys`
+        lists; an estimator that reads more extends both."""
+        tk, terms = self.tensor_keys, self.terms
+        now = [tk.option, *terms.critic.observation_keys, *terms.option_policy.observation_keys]
+        later = [
+            *terms.critic.observation_keys,
+            *terms.option_policy.observation_keys,
+            *terms.termination.observation_keys,
+            tk.reward,
+            tk.done,
+            tk.terminated,
+        ]
+        if self.diversity_bonus > 0:
+            later += policy_observation_keys(self.policy)
+        return now, later
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        """Every entry :meth:`forward` reads, s_{t+1}'s as ``("next", key)``."""
+        now, later = self._read_keys()
+        return unique_keys([*now, *next_keys(later)])
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        """Every entry :meth:`forward` writes: advantage, value target, option advantage and,
+        with a diversity bonus, ``("next", option_diversity)``."""
+        tk = self.tensor_keys
+        written = [tk.advantage, tk.value_target, tk.option_advantage]
+        if self.diversity_bonus > 0:
+            written += next_keys([tk.option_diversity])
+        return unique_keys(written)
 
     def _behaviour_beta(self, tensordict: TensorDictBase, option: torch.Tensor) -> torch.Tensor:
         """beta(s, w) of the behaviour (:func:`behaviour_beta`)."""
@@ -450,15 +535,16 @@ class OptionGAE(nn.Module):
         the next state (:func:`~optionrl.objectives.diversity.option_diversity`). DEOC mixes
         (1 - tau) r + tau D; this adds eta D to r, the same up to the return's scale 1 / (1 -
         tau) (eta = tau / (1 - tau)). D(s_{t+1}) is computed once and kept in the input as
-        ``("next", "option_diversity")``."""
+        ``("next", option_diversity)``."""
         reward = tensordict.get(("next", self.tensor_keys.reward))
         if self.diversity_bonus == 0:
             return reward
-        diversity = tensordict.get(("next", "option_diversity"), None)
+        diversity_key = ("next", self.tensor_keys.option_diversity)
+        diversity = tensordict.get(diversity_key, None)
         if diversity is None:
             diversity = option_diversity(self.policy, tensordict.get("next"))
             diversity = diversity.reshape(reward.shape).to(reward.dtype)
-            tensordict.set(("next", "option_diversity"), diversity)
+            tensordict.set(diversity_key, diversity)
         return reward + self.diversity_bonus * diversity
 
     @torch.no_grad()
