@@ -42,6 +42,7 @@ from optionrl.objectives.value import (
     StateValueMode,
     check_state_value_mode,
     gather_option,
+    unique_keys,
 )
 
 LOSS_CRITIC_TYPES: tuple[str, ...] = ("l1", "l2", "smooth_l1")
@@ -244,6 +245,52 @@ class OptionLossBase(LossModule):
         if self._value_estimator is not None:
             accepted = type(self._value_estimator)._AcceptedKeys.__dataclass_fields__
             self._value_estimator.set_keys(**{k: getattr(self.tensor_keys, k) for k in accepted})
+
+    # -- declared keys -----------------------------------------------------------------------
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        """Every entry :meth:`forward` reads from a rollout the value estimator has not seen
+        (it runs then): the estimator's ``in_keys`` and the loss's own inputs, but those the
+        estimator writes (given the estimator's outputs, its ``("next", ...)`` inputs are not
+        read). Building it builds the default estimator if none was made, as a forward does."""
+        estimator = self.value_estimator
+        written = set(estimator.out_keys)
+        own = [key for key in unique_keys(self._loss_in_keys()) if key not in written]
+        return unique_keys([*estimator.in_keys, *own])
+
+    def _loss_in_keys(self) -> list[NestedKey]:
+        """The entries the loss's terms read (estimator outputs included): here those every
+        option loss reads, the policy's and the other networks' inputs, a_t, w_t, w_{t-1} and
+        is_init; a loss extends the list with its own."""
+        tk = self.tensor_keys
+        return [
+            *self.policy.in_keys,
+            *self.critic.observation_keys,
+            *self.option_policy.observation_keys,
+            *self.termination.observation_keys,
+            tk.action,
+            tk.option,
+            tk.prev_option,
+            tk.is_init,
+        ]
+
+    @property
+    def out_keys(self) -> list[str]:
+        """The entries of the output: the ``loss_*`` terms and the logged diagnostics."""
+        raise NotImplementedError(f"{type(self).__name__} does not declare its out_keys")
+
+    def _entropy_critic_out_keys(self) -> list[str]:
+        """The entries of :meth:`_entropy_terms` and :meth:`_critic_terms`."""
+        return ["entropy", "loss_entropy", "loss_critic"]
+
+    def _usage_balance_out_keys(self) -> list[str]:
+        """The entries of :meth:`_usage_balance_terms` (none when c_bal = 0)."""
+        return ["option_usage_kl", "loss_option_balance"] if self.option_balance_coeff > 0 else []
+
+    def _termination_out_keys(self) -> list[str]:
+        """The entries of :meth:`_termination_terms`."""
+        diversity = ["option_diversity"] if self.termination_objective == "diversity" else []
+        return ["loss_termination", "termination_prob", *diversity]
 
     # -- inputs ------------------------------------------------------------------------------
     def _per_step(self, tensordict: TensorDictBase, key: str) -> torch.Tensor:

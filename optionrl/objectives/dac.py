@@ -339,10 +339,16 @@ class DACLoss(OptionLossBase):
 
     @dataclass
     class _AcceptedKeys(OptionLossBase._AcceptedKeys):
-        """Configurable tensordict keys (``set_keys(name=key)``)."""
+        """Configurable tensordict keys (``set_keys(name=key)``): every option loss's and
 
-        master_advantage: str = MASTER_ADVANTAGE
-        termination_prob: str = keys.TERMINATION_PROB
+        Attributes:
+            master_advantage: A^H_t, :class:`DACGAE`'s. Defaults to ``"master_advantage"``.
+            termination_prob: beta_old(s_t, w_{t-1}) stored by the executor. Defaults to
+                ``"termination_prob"``.
+        """
+
+        master_advantage: NestedKey = MASTER_ADVANTAGE
+        termination_prob: NestedKey = keys.TERMINATION_PROB
 
     default_keys = _AcceptedKeys
     default_value_estimator = "dac_gae"
@@ -396,6 +402,38 @@ class DACLoss(OptionLossBase):
         self.clip_epsilon = clip_epsilon
         self.master_entropy_coeff = master_entropy_coeff
         self.master_coeff = master_coeff
+
+    def _loss_in_keys(self) -> list[NestedKey]:
+        """Every option loss's entries, the low surrogate's (A^L_t, log pi_old), the critic's
+        target, and the master term's: A^H_t and the stored beta_old, log pi_Omega,old."""
+        tk = self.tensor_keys
+        return [
+            *super()._loss_in_keys(),
+            tk.advantage,
+            tk.sample_log_prob,
+            tk.value_target,
+            tk.master_advantage,
+            tk.termination_prob,
+            tk.option_log_prob,
+        ]
+
+    @property
+    def out_keys(self) -> list[str]:
+        """Both surrogates' entries (clip fractions, approximate KLs), the entropies, the
+        critic's, ``termination_prob`` and the usage balance's when c_bal > 0."""
+        return [
+            "loss_objective",
+            "clip_fraction",
+            "kl_approx",
+            *self._entropy_critic_out_keys(),
+            *self._usage_balance_out_keys(),
+            "loss_master",
+            "master_clip_fraction",
+            "master_kl_approx",
+            "master_entropy",
+            "loss_master_entropy",
+            "termination_prob",
+        ]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         tensordict = tensordict.clone(False)

@@ -58,6 +58,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 
 from optionrl.modules.agent import OptionAgent
 from optionrl.modules.interest import (
@@ -69,6 +70,11 @@ from optionrl.objectives import terms
 from optionrl.objectives.option_critic import OptionCriticLoss
 from optionrl.objectives.ppoc import PPOCLoss
 from optionrl.objectives.value import StateValueMode, observations
+
+
+def _interest_out_keys(n_options: int) -> list[str]:
+    """The entries :func:`_interest_stats` writes for ``n_options`` options."""
+    return ["interest", *(f"interest/{w}" for w in range(n_options))]
 
 
 def _interest_stats(
@@ -154,6 +160,15 @@ class InterestPPOCLoss(PPOCLoss):
                 f"got {type(self.option_policy).__name__} (see optionrl.modules.interest)"
             )
 
+    @property
+    def out_keys(self) -> list[str]:
+        """PPOC's entries, ``interest_option_entropy`` and the interests'."""
+        return [
+            *super().out_keys,
+            "interest_option_entropy",
+            *_interest_out_keys(self.option_policy.n_options),
+        ]
+
     def _option_policy_terms(
         self, tensordict: TensorDictBase, dist: torch.distributions.Categorical, out: TensorDict
     ) -> None:
@@ -237,6 +252,19 @@ class InterestOptionCriticLoss(OptionCriticLoss):
                 "use InterestPPOCLoss)"
             )
         self.interest_coeff = interest_coeff
+
+    def _loss_in_keys(self) -> list[NestedKey]:
+        """Option-critic's entries and b_t (the interest term's steps M)."""
+        return [*super()._loss_in_keys(), self.tensor_keys.termination]
+
+    @property
+    def out_keys(self) -> list[str]:
+        """Option-critic's entries, ``loss_interest`` and the interests'."""
+        return [
+            *super().out_keys,
+            "loss_interest",
+            *_interest_out_keys(self.option_policy.n_options),
+        ]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         out = super().forward(tensordict)

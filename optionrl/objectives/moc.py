@@ -441,13 +441,14 @@ class MOCLoss(PPOCLoss):
 
     @dataclass
     class _AcceptedKeys(OptionLossBase._AcceptedKeys):
-        """Configurable tensordict keys (``set_keys(name=key)``), PPOC's and the per-option ones."""
+        """Configurable tensordict keys (``set_keys(name=key)``), PPOC's and the per-option
+        ones of :class:`MOCEstimator` (each defaults to its name)."""
 
-        multi_action_log_prob: str = MULTI_ACTION_LOG_PROB
-        option_posterior: str = OPTION_POSTERIOR
-        prev_option_posterior: str = PREV_OPTION_POSTERIOR
-        multi_advantage: str = MULTI_ADVANTAGE
-        multi_value_target: str = MULTI_VALUE_TARGET
+        multi_action_log_prob: NestedKey = MULTI_ACTION_LOG_PROB
+        option_posterior: NestedKey = OPTION_POSTERIOR
+        prev_option_posterior: NestedKey = PREV_OPTION_POSTERIOR
+        multi_advantage: NestedKey = MULTI_ADVANTAGE
+        multi_value_target: NestedKey = MULTI_VALUE_TARGET
 
     default_keys = _AcceptedKeys
     value_estimator_class: ClassVar[type[OptionGAE]] = MOCEstimator
@@ -471,6 +472,23 @@ class MOCLoss(PPOCLoss):
         weights before the epochs, which are the behaviour's only then (not with
         ``collector.overlap=true``, one update behind). eta = 0 reads stored probabilities only."""
         return self.eta > 0
+
+    def _loss_in_keys(self) -> list[NestedKey]:
+        """PPOC's entries and the five per-option ones."""
+        tk = self.tensor_keys
+        return [
+            *super()._loss_in_keys(),
+            tk.multi_action_log_prob,
+            tk.option_posterior,
+            tk.prev_option_posterior,
+            tk.multi_advantage,
+            tk.multi_value_target,
+        ]
+
+    @property
+    def out_keys(self) -> list[str]:
+        """PPOC's entries (all m-weighted) and ``sampled_option_posterior``."""
+        return [*super().out_keys, "sampled_option_posterior"]
 
     def _per_option(self, tensordict: TensorDictBase, key: str) -> torch.Tensor:
         """Entry ``key`` of shape [*B, K] (written by :class:`MOCEstimator`)."""

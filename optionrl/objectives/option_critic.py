@@ -25,6 +25,7 @@ from typing import ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 
 from optionrl.modules.agent import OptionAgent
 from optionrl.modules.protocols import (
@@ -127,6 +128,15 @@ class OptionCriticLoss(OptionLossBase):
             gamma=gamma,
             lmbda=lmbda,
         )
+
+    def _loss_in_keys(self) -> list[NestedKey]:
+        """Every option loss's entries, A_t and the critic's target."""
+        return [*super()._loss_in_keys(), self.tensor_keys.advantage, self.tensor_keys.value_target]
+
+    @property
+    def out_keys(self) -> list[str]:
+        """The policy-gradient, entropy, critic and termination entries."""
+        return ["loss_objective", *self._entropy_critic_out_keys(), *self._termination_out_keys()]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         tensordict = tensordict.clone(False)

@@ -31,6 +31,7 @@ from typing import Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 
 from optionrl.modules.agent import OptionAgent
 from optionrl.modules.option_policy import PolicyOverOptions
@@ -171,6 +172,39 @@ class PPOCLoss(OptionLossBase):
         self.option_policy_coeff = option_policy_coeff
         self.option_policy_steps = option_policy_steps
         self.clip_option_policy = clip_option_policy
+
+    def _loss_in_keys(self) -> list[NestedKey]:
+        """Every option loss's entries, the surrogate's (A_t, log pi_old), the critic's target,
+        and the option-policy term's: A^Omega_t, b_t (steps ``"switch"``), log pi_Omega,old
+        (when clipped)."""
+        tk = self.tensor_keys
+        switch = [tk.termination] if self.option_policy_steps == "switch" else []
+        clipped = [tk.option_log_prob] if self.clip_option_policy else []
+        return [
+            *super()._loss_in_keys(),
+            tk.advantage,
+            tk.sample_log_prob,
+            tk.value_target,
+            tk.option_advantage,
+            *switch,
+            *clipped,
+        ]
+
+    @property
+    def out_keys(self) -> list[str]:
+        """The surrogate's entries (with its clip fraction and approximate KL), the entropy,
+        critic, termination and option-policy ones, and the usage balance's when c_bal > 0."""
+        return [
+            "loss_objective",
+            "clip_fraction",
+            "kl_approx",
+            *self._entropy_critic_out_keys(),
+            *self._termination_out_keys(),
+            "loss_option_policy",
+            "option_entropy",
+            "loss_option_entropy",
+            *self._usage_balance_out_keys(),
+        ]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         tensordict = tensordict.clone(False)
