@@ -37,6 +37,7 @@ from optionrl.modules.protocols import (
 from optionrl.objectives import terms
 from optionrl.objectives.diversity import option_diversity
 from optionrl.objectives.value import (
+    DEFAULT_GAMMA,
     OptionGAE,
     OptionValueTerms,
     StateValueMode,
@@ -111,7 +112,7 @@ class OptionLossBase(LossModule):
     #: What :meth:`make_value_estimator` builds.
     value_estimator_class: ClassVar[type[OptionGAE]] = OptionGAE
     #: OptionGAE hyperparameters when ``make_value_estimator`` does not set them.
-    default_value_hyperparams: ClassVar[dict[str, float]] = {"gamma": 0.99, "lmbda": 0.95}
+    default_value_hyperparams: ClassVar[dict[str, float]] = {"gamma": DEFAULT_GAMMA, "lmbda": 0.95}
 
     def __init__(
         self,

@@ -36,7 +36,7 @@ from optionrl.modules.protocols import (
 )
 from optionrl.objectives import terms
 from optionrl.objectives.base import OptionLossBase, TerminationObjective
-from optionrl.objectives.value import StateValueMode
+from optionrl.objectives.value import DEFAULT_GAMMA, StateValueMode
 
 
 class OptionCriticLoss(OptionLossBase):
@@ -90,7 +90,7 @@ class OptionCriticLoss(OptionLossBase):
         TypeError: OptionCriticLoss does not take lmbda in its constructor ...
     """
 
-    default_value_hyperparams: ClassVar[dict[str, float]] = {"gamma": 0.99, "lmbda": 1.0}
+    default_value_hyperparams: ClassVar[dict[str, float]] = {"gamma": DEFAULT_GAMMA, "lmbda": 1.0}
 
     def __init__(
         self,

@@ -65,6 +65,12 @@ from optionrl.modules.protocols import (
 )
 from optionrl.objectives.diversity import option_diversity, policy_observation_keys
 
+#: The discount of every option loss's estimator unless ``make_value_estimator(gamma=...)`` says
+#: otherwise, and the default of ``algo.gamma``: 0.99, the value of PPO's MuJoCo runs (Schulman
+#: et al. 2017, Table 3), of A3C and A2OC (Mnih et al. 2016; Harb et al. 2018) and of TorchRL's
+#: estimators, an effective horizon of 1 / (1 - gamma) = 100 steps.
+DEFAULT_GAMMA: float = 0.99
+
 StateValueMode = Literal["policy", "max"]
 STATE_VALUE_MODES: tuple[str, ...] = ("policy", "max")
 
