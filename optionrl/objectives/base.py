@@ -21,6 +21,7 @@ from typing import Any, ClassVar, Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
@@ -36,11 +37,13 @@ from optionrl.modules.protocols import (
 from optionrl.objectives import terms
 from optionrl.objectives.diversity import option_diversity
 from optionrl.objectives.value import (
+    DEFAULT_GAMMA,
     OptionGAE,
     OptionValueTerms,
     StateValueMode,
     check_state_value_mode,
     gather_option,
+    unique_keys,
 )
 
 LOSS_CRITIC_TYPES: tuple[str, ...] = ("l1", "l2", "smooth_l1")
@@ -71,21 +74,41 @@ class OptionLossBase(LossModule):
 
     @dataclass
     class _AcceptedKeys:
-        """Configurable tensordict keys (``set_keys(name=key)``)."""
+        """Configurable tensordict keys (``set_keys(name=key)``), with their defaults; those the
+        value estimator accepts too are forwarded to it.
 
-        advantage: str = keys.ADVANTAGE
-        value_target: str = keys.VALUE_TARGET
-        option_advantage: str = keys.OPTION_ADVANTAGE
-        action: str = keys.ACTION
-        sample_log_prob: str = keys.ACTION_LOG_PROB
-        option: str = keys.OPTION
-        prev_option: str = keys.PREV_OPTION
-        is_init: str = keys.IS_INIT
-        termination: str = keys.TERMINATION
-        option_log_prob: str = keys.OPTION_LOG_PROB
-        reward: str = keys.REWARD
-        done: str = keys.DONE
-        terminated: str = keys.TERMINATED
+        Attributes:
+            advantage: A_t, the estimator's output. Defaults to ``"advantage"``.
+            value_target: the critic's target. Defaults to ``"value_target"``.
+            option_advantage: Q(s_t, w_t) - V(s_t). Defaults to ``"option_advantage"``.
+            action: a_t. Defaults to the policy's ``action_key`` (``"action"``).
+            sample_log_prob: log pi_old(a_t | s_t, w_t). Defaults to the policy's
+                ``log_prob_key`` (``"action_log_prob"``).
+            option: w_t. Defaults to ``"option"``.
+            prev_option: w_{t-1}. Defaults to ``"prev_option"``.
+            is_init: an episode's first step. Defaults to ``"is_init"``.
+            termination: b_t, whether w_{t-1} terminated at s_t. Defaults to ``"termination"``.
+            option_log_prob: log pi_Omega,old(w_t | s_t). Defaults to ``"option_log_prob"``.
+            reward, done, terminated: read under ``"next"`` by the estimator. Default to
+                ``"reward"``, ``"done"``, ``"terminated"``.
+            option_diversity: D(s_{t+1}) of the estimator's diversity bonus, under ``"next"``.
+                Defaults to ``"option_diversity"``.
+        """
+
+        advantage: NestedKey = keys.ADVANTAGE
+        value_target: NestedKey = keys.VALUE_TARGET
+        option_advantage: NestedKey = keys.OPTION_ADVANTAGE
+        action: NestedKey = keys.ACTION
+        sample_log_prob: NestedKey = keys.ACTION_LOG_PROB
+        option: NestedKey = keys.OPTION
+        prev_option: NestedKey = keys.PREV_OPTION
+        is_init: NestedKey = keys.IS_INIT
+        termination: NestedKey = keys.TERMINATION
+        option_log_prob: NestedKey = keys.OPTION_LOG_PROB
+        reward: NestedKey = keys.REWARD
+        done: NestedKey = keys.DONE
+        terminated: NestedKey = keys.TERMINATED
+        option_diversity: NestedKey = keys.OPTION_DIVERSITY
 
     default_keys = _AcceptedKeys
     default_value_estimator = "option_gae"
@@ -94,7 +117,7 @@ class OptionLossBase(LossModule):
     #: What :meth:`make_value_estimator` builds.
     value_estimator_class: ClassVar[type[OptionGAE]] = OptionGAE
     #: OptionGAE hyperparameters when ``make_value_estimator`` does not set them.
-    default_value_hyperparams: ClassVar[dict[str, float]] = {"gamma": 0.99, "lmbda": 0.95}
+    default_value_hyperparams: ClassVar[dict[str, float]] = {"gamma": DEFAULT_GAMMA, "lmbda": 0.95}
 
     def __init__(
         self,
@@ -236,6 +259,52 @@ class OptionLossBase(LossModule):
         if self._value_estimator is not None:
             accepted = type(self._value_estimator)._AcceptedKeys.__dataclass_fields__
             self._value_estimator.set_keys(**{k: getattr(self.tensor_keys, k) for k in accepted})
+
+    # -- declared keys -----------------------------------------------------------------------
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        """Every entry :meth:`forward` reads from a rollout the value estimator has not seen
+        (it runs then): the estimator's ``in_keys`` and the loss's own inputs, but those the
+        estimator writes (given the estimator's outputs, its ``("next", ...)`` inputs are not
+        read). Building it builds the default estimator if none was made, as a forward does."""
+        estimator = self.value_estimator
+        written = set(estimator.out_keys)
+        own = [key for key in unique_keys(self._loss_in_keys()) if key not in written]
+        return unique_keys([*estimator.in_keys, *own])
+
+    def _loss_in_keys(self) -> list[NestedKey]:
+        """The entries the loss's terms read (estimator outputs included): here those every
+        option loss reads, the policy's and the other networks' inputs, a_t, w_t, w_{t-1} and
+        is_init; a loss extends the list with its own."""
+        tk = self.tensor_keys
+        return [
+            *self.policy.in_keys,
+            *self.critic.observation_keys,
+            *self.option_policy.observation_keys,
+            *self.termination.observation_keys,
+            tk.action,
+            tk.option,
+            tk.prev_option,
+            tk.is_init,
+        ]
+
+    @property
+    def out_keys(self) -> list[str]:
+        """The entries of the output: the ``loss_*`` terms and the logged diagnostics."""
+        raise NotImplementedError(f"{type(self).__name__} does not declare its out_keys")
+
+    def _entropy_critic_out_keys(self) -> list[str]:
+        """The entries of :meth:`_entropy_terms` and :meth:`_critic_terms`."""
+        return ["entropy", "loss_entropy", "loss_critic"]
+
+    def _usage_balance_out_keys(self) -> list[str]:
+        """The entries of :meth:`_usage_balance_terms` (none when c_bal = 0)."""
+        return ["option_usage_kl", "loss_option_balance"] if self.option_balance_coeff > 0 else []
+
+    def _termination_out_keys(self) -> list[str]:
+        """The entries of :meth:`_termination_terms`."""
+        diversity = ["option_diversity"] if self.termination_objective == "diversity" else []
+        return ["loss_termination", "termination_prob", *diversity]
 
     # -- inputs ------------------------------------------------------------------------------
     def _per_step(self, tensordict: TensorDictBase, key: str) -> torch.Tensor:
