@@ -82,18 +82,25 @@ LOSSES: dict[str, tuple[str, bool, Callable[[OptionAgent], OptionLossBase]]] = {
             clip_option_policy=False,
             option_balance_coeff=0.1,
             termination_objective="diversity",
+            termination_rate_coeff=1.0,
         ),
     ),
     "oc": ("epsilon_greedy", False, lambda a: OptionCriticLoss(a)),
     "oc_variant": (
         "epsilon_greedy",
         False,
-        lambda a: OptionCriticLoss(a, state_value="max", termination_objective="diversity"),
+        lambda a: OptionCriticLoss(
+            a, state_value="max", termination_objective="diversity", termination_rate_coeff=0.5
+        ),
     ),
     "dac": ("softmax", False, lambda a: DACLoss(a)),
     "dac_balance": ("softmax", False, lambda a: DACLoss(a, option_balance_coeff=0.1)),
     "moc": ("softmax", False, lambda a: MOCLoss(a)),
-    "moc_balance": ("softmax", False, lambda a: MOCLoss(a, option_balance_coeff=0.1)),
+    "moc_balance": (
+        "softmax",
+        False,
+        lambda a: MOCLoss(a, option_balance_coeff=0.1, termination_rate_coeff=1.0),
+    ),
     "ioc": ("softmax", True, lambda a: InterestPPOCLoss(a)),
     "ioc_oc": ("epsilon_greedy", True, lambda a: InterestOptionCriticLoss(a)),
 }

@@ -20,6 +20,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from optionrl.modules.networks import DEFAULT_HIDDEN
+from optionrl.objectives.value import DEFAULT_GAMMA
 from optionrl.train.collectors import BACKENDS
 from optionrl.train.settings import OPTIMIZERS, OptimizerSettings
 
@@ -87,7 +88,7 @@ class AlgoConfig:
     distribution: str = "tanh_normal"
     lr: float = 3.0e-4
     critic_lr: float | None = None
-    gamma: float = 0.99
+    gamma: float = DEFAULT_GAMMA  # the discount; its one default, optionrl/objectives/value.py
     lmbda: float = 0.95
     epochs: int = 10
     minibatch_size: int | None = 256

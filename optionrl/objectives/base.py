@@ -302,9 +302,10 @@ class OptionLossBase(LossModule):
         return ["option_usage_kl", "loss_option_balance"] if self.option_balance_coeff > 0 else []
 
     def _termination_out_keys(self) -> list[str]:
-        """The entries of :meth:`_termination_terms`."""
+        """The entries of :meth:`_termination_terms` (and :meth:`_termination_rate_terms`)."""
         diversity = ["option_diversity"] if self.termination_objective == "diversity" else []
-        return ["loss_termination", "termination_prob", *diversity]
+        rate = ["loss_termination_rate"] if self.termination_rate_coeff > 0 else []
+        return ["loss_termination", "termination_prob", *diversity, *rate]
 
     # -- inputs ------------------------------------------------------------------------------
     def _per_step(self, tensordict: TensorDictBase, key: str) -> torch.Tensor:
