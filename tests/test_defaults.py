@@ -151,3 +151,30 @@ def test_hidden_is_defaulted_once(algo):
     assert list(compose_config([f"algo={algo}"]).algo.hidden) == list(DEFAULT_HIDDEN)
     for function in (build_option_agent, OptionConditionedMLP, ObservationMLP):
         assert inspect.signature(function).parameters["hidden"].default is DEFAULT_HIDDEN
+
+
+def test_a_saved_config_without_the_keys_added_since_builds_with_the_schemas_defaults():
+    """A run saved before ``algo.epsilon``, ``interest``, ``deliberation_cost``,
+    ``termination_lr`` and ``diversity_bonus`` existed is read as their schema
+    default (``schema.with_algo_defaults``, the one place): the same networks, optimiser groups
+    and value estimator as a config composed today."""
+    from omegaconf import OmegaConf, open_dict
+
+    overrides = ["algo=ppoc", "env=gym", "env.factory.env_name=Pendulum-v1", "algo.n_options=2"]
+    today = with_option_count(compose_config(overrides))
+    saved = OmegaConf.create(OmegaConf.to_container(today, resolve=True))
+    added = ("epsilon", "interest", "deliberation_cost", "termination_lr", "diversity_bonus")
+    with open_dict(saved):
+        for key in added:
+            del saved.algo[key]
+    built = [build_experiment(cfg, with_eval_env=False) for cfg in (today, saved)]
+    try:
+        new, old = (b.algorithm for b in built)
+        assert [g["lr"] for g in old.param_groups] == [g["lr"] for g in new.param_groups]
+        assert old.loss.value_estimator.deliberation_cost == 0.0
+        assert old.loss.value_estimator.diversity_bonus == 0.0
+        shapes = {k: v.shape for k, v in old.model.state_dict().items()}
+        assert shapes == {k: v.shape for k, v in new.model.state_dict().items()}
+    finally:
+        for b in built:
+            b.close()

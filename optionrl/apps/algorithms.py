@@ -114,7 +114,7 @@ def build_option_algorithm(
             f"env.option_features has {len(option_features)} entries but algo.n_options is "
             f"{n_options}; they must agree (one feature per option)"
         )
-    parameterisation = cfg.get("parameterisation", "shared")
+    parameterisation = cfg["parameterisation"]
     agent = build_option_agent(
         _flat_input_dim(shapes),
         env_action_spec(env, action_key),
@@ -123,10 +123,10 @@ def build_option_algorithm(
         parameterisation=parameterisation,
         option_features=option_features if parameterisation == "shared" else None,
         observation_keys=list(observation_keys),
-        distribution=cfg.get("distribution", "tanh_normal"),
-        option_policy=cfg.get("option_policy", "softmax"),
-        epsilon=float(cfg.get("epsilon", 0.05)),
-        interest=bool(cfg.get("interest", False)),
+        distribution=cfg["distribution"],
+        option_policy=cfg["option_policy"],
+        epsilon=float(cfg["epsilon"]),
+        interest=bool(cfg["interest"]),
     )
     policy: nn.Module = agent.executor
     if option_feature_key is not None:
@@ -139,8 +139,8 @@ def build_option_algorithm(
     loss.make_value_estimator(
         gamma=float(cfg["gamma"]),
         lmbda=float(cfg["lmbda"]),
-        deliberation_cost=float(cfg.get("deliberation_cost") or 0.0),  # null: none
-        diversity_bonus=float(cfg.get("diversity_bonus") or 0.0),  # null: none
+        deliberation_cost=float(cfg["deliberation_cost"] or 0.0),  # null: none
+        diversity_bonus=float(cfg["diversity_bonus"] or 0.0),  # null: none
     )
     return Algorithm(
         name=cfg["name"],
@@ -160,8 +160,8 @@ def option_param_groups(agent: OptionAgent, cfg: Mapping[str, Any]) -> list[dict
     else at ``lr``; a null rate is ``lr``, and without ``termination_lr`` the termination head
     stays in the first group (the groups of runs saved before the key existed)."""
     lr = float(cfg["lr"])
-    own = {"critic": cfg.get("critic_lr")}
-    if cfg.get("termination_lr") is not None:
+    own = {"critic": cfg["critic_lr"]}
+    if cfg["termination_lr"] is not None:
         own["termination"] = cfg["termination_lr"]
     parts = {name: list(agent.parameters_of(name)) for name in own}
     taken = {id(p) for params in parts.values() for p in params}
@@ -224,7 +224,7 @@ def build_ppo_algorithm(
             NormalParamExtractor(),
         )
         params = TensorDictModule(net, in_keys=obs_keys, out_keys=["loc", "scale"])
-        distribution = cfg.get("distribution", "tanh_normal")
+        distribution = cfg["distribution"]
         if distribution == "tanh_normal":
             actor = TanhNormalActor(params, action_spec)
         elif distribution == "normal":
@@ -257,7 +257,7 @@ def build_ppo_algorithm(
         advantage=loss.value_estimator,
         param_groups=[
             {"params": list(actor.parameters()), "lr": float(cfg["lr"])},
-            {"params": list(critic.parameters()), "lr": float(cfg.get("critic_lr") or cfg["lr"])},
+            {"params": list(critic.parameters()), "lr": float(cfg["critic_lr"] or cfg["lr"])},
         ],
     )
 

@@ -33,7 +33,7 @@ from optionrl.apps.algorithms import (
     observation_shapes,
 )
 from optionrl.apps.options import OptionTable
-from optionrl.apps.schema import ConfigError
+from optionrl.apps.schema import ConfigError, with_algo_defaults
 from optionrl.normalization import ObservationNormalization, RewardScaling
 from optionrl.stages import StageSchedule
 from optionrl.train.coefficients import coefficient_schedules
@@ -155,7 +155,9 @@ def build_algorithm(cfg: DictConfig, env: EnvBase, options: OptionTable | None) 
     name = cfg.algo.name
     if name not in ALGORITHMS:
         raise ConfigError(f"algo.name must be one of {ALGORITHMS}, got {name!r}")
-    algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
+    algo_cfg = with_algo_defaults(
+        OmegaConf.to_container(cfg.algo, resolve=True), options=options is not None
+    )
     loss_factory = instantiate(cfg.algo.loss)
     obs_keys = list(cfg.env.observation_keys)
     action_key = cfg.env.get("action_key", "action")

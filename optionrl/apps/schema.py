@@ -11,8 +11,9 @@ passed to user-supplied ``_target_`` factories, which check their own arguments.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -137,6 +138,15 @@ class TrainConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     env: Any = None
     stage: Any = None
+
+
+def with_algo_defaults(algo: Mapping[str, Any], options: bool) -> dict[str, Any]:
+    """``algo`` (a plain dict) with every key of its schema (:class:`OptionAlgoConfig` if
+    ``options``, else :class:`AlgoConfig`) that it lacks set to the schema's default: the one
+    place an algo default lives, for the configs composed today (which hold every key) and for
+    those saved by runs from before a key existed (which are read as that default)."""
+    schema = OptionAlgoConfig() if options else AlgoConfig()
+    return {**dataclasses.asdict(schema), **algo}
 
 
 def register_schemas() -> None:
