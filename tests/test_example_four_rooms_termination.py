@@ -39,6 +39,7 @@ def test_quick_run_writes_maps_and_verdicts(example, tmp_path):
     assert (tmp_path / "runs" / "oc" / "seed=0" / "checkpoints" / "last.pt").is_file()
     assert (out / "termination_maps.png").stat().st_size > 10_000
     assert json.loads((out / "metrics.json").read_text()) == metrics
+    assert "not a measurement" in metrics["quick_run"]  # (examples/_common.py)
     per_option = metrics["seeds"]["0"]["per_option"]
     assert len(per_option) == 4  # four_rooms_oc's options
     for means in per_option:

@@ -16,7 +16,9 @@ from optionrl.train.loggers import read_csv_scalar
 def test_pendulum_example_quick(tmp_path):
     module = load_example("pendulum.py")
     metrics = module.main(["--quick", "--out", str(tmp_path)])
-    assert json.loads((tmp_path / "metrics.json").read_text()) == metrics
+    written = json.loads((tmp_path / "metrics.json").read_text())
+    assert "not a measurement" in written.pop("quick_run")  # (examples/_common.py)
+    assert written == metrics
     assert (tmp_path / "pendulum.png").is_file()
     for agent in ("PPOC", "flat PPO"):
         assert -2000 < metrics[agent]["eval_return_final"] <= 0  # Pendulum rewards are <= 0
