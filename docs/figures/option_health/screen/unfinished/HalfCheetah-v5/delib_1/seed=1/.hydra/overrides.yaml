@@ -1,0 +1,10 @@
+- experiment=mujoco_ppoc
+- env.factory.env_name=HalfCheetah-v5
+- algo.deliberation_cost=1.0
+- seed=1
+- total_frames=300000
+- run_dir='outputs/option_health/screen/HalfCheetah-v5/delib_1/seed=1'
+- resume=auto
+- progress_bar=false
+- compile=true
+- max_minutes=26.9
