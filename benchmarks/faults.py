@@ -307,19 +307,23 @@ def second_run_on_a_live_run_dir(work: Path, extra: list[str]) -> Row:
 
 
 def sweep_jobs_that_collide(work: Path, extra: list[str]) -> Row:
-    """A sweep over a key left out of the job directory's name: both jobs map to one."""
+    """A sweep over a key left out of the job folders' names (both jobs would map to one
+    folder): refused at the sweep's start, naming the key, before any job trains."""
     result = _run(
         [*_app("train"), "-m", *TINY, *extra, "total_frames=128,192", "run_dir=study"], work
     )
-    jobs = [p for p in (work / "study").iterdir() if p.is_dir()]
-    return _row(
-        "sweep jobs that share a directory",
+    study = work / "study"
+    row = _row(
+        "sweep jobs that would share a folder",
         result.stdout + result.stderr,
         result.returncode,
         1,
-        "already holds a run",
-        jobs[0] if len(jobs) == 1 else work / "study",
+        "total_frames varies across this sweep",
+        None,
     )
+    if study.exists() and any(p.is_dir() for p in study.iterdir()):
+        row.clear = False  # no job may have started
+    return row
 
 
 def run_dir_disagrees_with_hydra(work: Path, extra: list[str]) -> Row:

@@ -78,3 +78,16 @@ def acted_batch(agent, obs_dim: int, n: int, seed: int):
     for key in ("advantage", "value_target", "option_advantage", "master_advantage"):
         td[key] = torch.randn(n, 1)
     return td.exclude("next")
+
+
+def moc_input(agent, obs_dim: int, n: int, seed: int):
+    """:func:`acted_batch` as one ``[1, n]`` trajectory with random next observations and
+    rewards, no episode end, and no advantages: the input of a ``MOCLoss`` that computes its own
+    per-option targets."""
+    td = acted_batch(agent, obs_dim=obs_dim, n=n, seed=seed).unsqueeze(0)
+    td["next"] = td.select("observation").clone()
+    td["next", "observation"] = torch.randn_like(td["observation"])
+    td["next", "reward"] = torch.randn(*td.shape, 1)
+    td["next", "done"] = torch.zeros(*td.shape, 1, dtype=torch.bool)
+    td["next", "terminated"] = torch.zeros(*td.shape, 1, dtype=torch.bool)
+    return td.exclude("advantage", "value_target", "option_advantage")

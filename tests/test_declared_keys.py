@@ -176,13 +176,15 @@ def test_estimator_reads_only_its_in_keys_and_writes_exactly_its_out_keys(name):
     _assert_same_outputs(out, full, estimator.out_keys)  # (a)
 
 
-@pytest.mark.parametrize("name", ESTIMATORS)
-def test_estimator_needs_each_of_its_in_keys(name):
-    estimator, rollout = _estimator(name)
-    selected = rollout.select(*estimator.in_keys)
-    for key in estimator.in_keys:  # (b)
+@pytest.mark.parametrize(
+    ("kind", "name"), [*(("estimator", n) for n in ESTIMATORS), *(("loss", n) for n in LOSSES)]
+)
+def test_each_declared_in_key_is_needed(kind, name):
+    module, rollout = _estimator(name) if kind == "estimator" else _loss(name)
+    selected = rollout.select(*module.in_keys)
+    for key in module.in_keys:  # (b)
         with pytest.raises(MISSING_ENTRY_ERRORS):
-            estimator(selected.exclude(key))
+            module(selected.exclude(key))
 
 
 @pytest.mark.parametrize("name", ESTIMATORS)
@@ -230,15 +232,6 @@ def test_loss_reads_only_its_in_keys_and_writes_exactly_its_out_keys(name):
     assert len(loss.out_keys) == len(set(loss.out_keys))
     _assert_same_outputs(out, full, loss.out_keys)  # (a)
     assert not set(loss.in_keys) & set(loss.value_estimator.out_keys)
-
-
-@pytest.mark.parametrize("name", LOSSES)
-def test_loss_needs_each_of_its_in_keys(name):
-    loss, rollout = _loss(name)
-    selected = rollout.select(*loss.in_keys)
-    for key in loss.in_keys:  # (b)
-        with pytest.raises(MISSING_ENTRY_ERRORS):
-            loss(selected.exclude(key))
 
 
 @pytest.mark.parametrize("name", LOSSES)

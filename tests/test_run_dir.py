@@ -14,7 +14,6 @@ import pytest
 from optionrl.apps.run_dir import LOCK_NAME, RunDirInUseError, RunDirLock
 from optionrl.apps.schema import ConfigError
 from optionrl.apps.train import compose_config, run
-from optionrl.train.checkpoint import load_checkpoint
 
 TINY = ["experiment=tiny"]
 
@@ -105,18 +104,16 @@ def test_a_fresh_run_never_overwrites_a_run_dirs_checkpoint(tmp_path):
     assert (tmp_path / "checkpoints" / "last.pt").read_bytes() == saved
 
 
-def test_sweep_jobs_that_collide_are_refused_and_the_first_jobs_checkpoint_survives(tmp_path):
-    # total_frames is left out of a job's directory name: both jobs map to one directory
+def test_a_sweep_whose_jobs_would_share_a_folder_is_refused_before_any_job_runs(tmp_path):
+    # total_frames is left out of a job's folder name (a resume may change it), so the two jobs
+    # would map to one folder: refused at the sweep's start, naming the key, nothing trained
     result = train_cli("total_frames=128,192", "run_dir=study", cwd=tmp_path, multirun=True)
     output = result.stdout + result.stderr
     assert result.returncode == 1
-    assert "already holds a run" in output
+    assert "total_frames varies across this sweep" in output
     assert "Traceback" not in output
-    (job,) = [p for p in (tmp_path / "study").iterdir() if p.is_dir()]
-    state = load_checkpoint(job / "checkpoints" / "last.pt", ("counters",))
-    assert state["counters"]["frames"] == 128  # the first job's, intact
-    rows = (job / "logs" / "optionrl" / "scalars" / "frames_per_s.csv").read_text().splitlines()
-    assert len(rows) == len(set(rows)) == 2  # one row per iteration, none twice
+    study = tmp_path / "study"
+    assert not study.exists() or not [p for p in study.iterdir() if p.is_dir()]
 
 
 def test_hydra_run_dir_that_disagrees_with_run_dir_is_refused(tmp_path):

@@ -4,7 +4,7 @@ trains the termination head only; c_rate = 0 is today's loss exactly (PPOC, OC, 
 
 import pytest
 import torch
-from option_batches import acted_batch
+from option_batches import acted_batch, moc_input
 from torchrl.data import Bounded
 
 from optionrl import DACLoss, MOCLoss, OptionCriticLoss, PPOCLoss, build_option_agent
@@ -22,18 +22,24 @@ def test_the_penalty_by_hand():
     assert rate.grad.item() == pytest.approx(2 * (0.5 - 0.25))  # d/dx (x - 1/D)^2
 
 
+def agent_for(loss_class=PPOCLoss):
+    """A 3-option agent with the policy over options ``loss_class`` trains: softmax, or
+    epsilon-greedy for option-critic."""
+    torch.manual_seed(1)
+    option_policy = "epsilon_greedy" if loss_class is OptionCriticLoss else "softmax"
+    return build_option_agent(
+        5, Bounded(-1.0, 1.0, shape=(2,)), 3, hidden=(16,), option_policy=option_policy
+    )
+
+
 @pytest.fixture
 def agent():
-    torch.manual_seed(1)
-    return build_option_agent(5, Bounded(-1.0, 1.0, shape=(2,)), 3, hidden=(16,))
+    return agent_for()
 
 
 @pytest.mark.parametrize("loss_class", [PPOCLoss, OptionCriticLoss])
-def test_the_term_is_c_times_the_squared_gap_and_trains_the_termination_only(agent, loss_class):
-    if loss_class is OptionCriticLoss:
-        agent = build_option_agent(
-            5, Bounded(-1.0, 1.0, shape=(2,)), 3, hidden=(16,), option_policy="epsilon_greedy"
-        )
+def test_the_term_is_c_times_the_squared_gap_and_trains_the_termination_only(loss_class):
+    agent = agent_for(loss_class)
     td = acted_batch(agent, obs_dim=5, n=48, seed=0)
     loss = loss_class(agent, termination_rate_coeff=COEFF, target_duration=D)
     out = loss(td)
@@ -57,13 +63,7 @@ def test_the_term_is_c_times_the_squared_gap_and_trains_the_termination_only(age
 def test_moc_penalises_its_posterior_weighted_termination(agent):
     loss = MOCLoss(agent, eta=0.5, termination_rate_coeff=COEFF, target_duration=D)
     loss.make_value_estimator(gamma=0.9, lmbda=0.9)
-    td = acted_batch(agent, obs_dim=5, n=48, seed=0).unsqueeze(0)
-    td["next"] = td.select("observation").clone()
-    td["next", "observation"] = torch.randn_like(td["observation"])
-    td["next", "reward"] = torch.randn(*td.shape, 1)
-    td["next", "done"] = torch.zeros(*td.shape, 1, dtype=torch.bool)
-    td["next", "terminated"] = torch.zeros(*td.shape, 1, dtype=torch.bool)
-    out = loss(td.exclude("advantage", "value_target", "option_advantage"))
+    out = loss(moc_input(agent, obs_dim=5, n=48, seed=0))
     rate = out["termination_prob"].item()  # MOC's acting rate: the posterior-weighted beta
     assert out["loss_termination_rate"].item() == pytest.approx(
         COEFF * (rate - 1 / D) ** 2, rel=1e-5
@@ -71,11 +71,8 @@ def test_moc_penalises_its_posterior_weighted_termination(agent):
 
 
 @pytest.mark.parametrize("loss_class", [PPOCLoss, OptionCriticLoss])
-def test_off_is_todays_loss_exactly(agent, loss_class):
-    if loss_class is OptionCriticLoss:
-        agent = build_option_agent(
-            5, Bounded(-1.0, 1.0, shape=(2,)), 3, hidden=(16,), option_policy="epsilon_greedy"
-        )
+def test_off_is_todays_loss_exactly(loss_class):
+    agent = agent_for(loss_class)
     td = acted_batch(agent, obs_dim=5, n=48, seed=0)
     torch.manual_seed(2)  # (the tanh-normal entropy is a one-sample estimate)
     default = loss_class(agent)(td.clone())

@@ -5,7 +5,7 @@ import math
 
 import pytest
 import torch
-from option_batches import acted_batch
+from option_batches import acted_batch, moc_input
 from torchrl.data import Bounded
 
 from optionrl import DACLoss, MOCLoss, OptionCriticLoss, PPOCLoss, build_option_agent
@@ -57,13 +57,8 @@ def test_the_term_is_c_kl_of_pi_omegas_marginal_and_trains_pi_omega_only(agent, 
 def test_moc_adds_the_same_term(agent):
     loss = MOCLoss(agent, eta=0.5, option_balance_coeff=COEFF)
     loss.make_value_estimator(gamma=0.9, lmbda=0.9)
-    td = _batch(agent).unsqueeze(0)
-    td["next"] = td.select("observation").clone()
-    td["next", "observation"] = torch.randn_like(td["observation"])
-    td["next", "reward"] = torch.randn(*td.shape, 1)
-    td["next", "done"] = torch.zeros(*td.shape, 1, dtype=torch.bool)
-    td["next", "terminated"] = torch.zeros(*td.shape, 1, dtype=torch.bool)
-    out = loss(td.exclude("advantage", "value_target", "option_advantage"))
+    td = moc_input(agent, obs_dim=5, n=48, seed=0)
+    out = loss(td)
     with torch.no_grad():
         probs = agent.option_policy.dist([td["observation"]], None).probs
     assert out["option_usage_kl"].item() == pytest.approx(usage_balance(probs).item(), rel=1e-5)
