@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -88,6 +89,23 @@ def test_a_second_signal_during_a_deferred_block_waits_for_its_end(monkeypatch):
             deliver(signal.SIGINT)
             done.append("the write completed")
     assert done == ["the write completed"]
+
+
+def test_a_repeat_as_the_stopped_context_exits_is_still_the_same_stop(caplog):
+    # the run stopped and its context exits within the first signal's grace period: the exit
+    # waits for the period to end with the handlers in place, so a repeat arriving then is
+    # logged as the same stop instead of reaching the previous handler (a KeyboardInterrupt)
+    before = signal.getsignal(signal.SIGINT)
+    repeat = threading.Timer(0.1, os.kill, (os.getpid(), signal.SIGINT))
+    start = time.monotonic()
+    with GracefulStop() as stop:
+        deliver(signal.SIGINT)
+        repeat.start()
+    repeat.join()
+    assert time.monotonic() - start >= signals.REPEAT_GRACE_S - 0.05
+    assert stop.signal == signal.SIGINT and stop.immediate is None
+    assert any("taken as the same stop" in r.getMessage() for r in caplog.records)
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_handlers_are_restored():

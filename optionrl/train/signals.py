@@ -16,6 +16,10 @@ follows the first signal:
 - once :class:`StopNow` is raised, further signals are ignored until the handlers are restored.
 
 Handlers are installed only in the main thread (Python allows no other) and restored on exit.
+A context that took a stop signal keeps its handlers until the grace period of the first signal
+is over before it restores them (at most :data:`REPEAT_GRACE_S` more): a run that stopped within
+that time has nothing left to stop, and a repeat arriving then is still the same stop, not the
+handler of whatever ran before (a ``KeyboardInterrupt`` as the process exits).
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ class GracefulStop:
         self._first_at = 0.0
         self._repeat_logged = False
         self._deferring = 0
+        self._closing = False
         self._previous: dict[int, object] = {}
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
@@ -75,6 +80,9 @@ class GracefulStop:
             return
         if self.immediate is not None:
             return  # already stopping at once
+        if self._closing:  # the stopped run has ended: there is nothing left to stop
+            log.warning("%s after the run stopped: taken as the same stop", name)
+            return
         if signum == self.signal and now - self._first_at < REPEAT_GRACE_S:
             if not self._repeat_logged:
                 self._repeat_logged = True
@@ -119,6 +127,9 @@ class GracefulStop:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        if self._previous and self.signal is not None:
+            self._closing = True  # (the grace period's repeats are still this stop's)
+            time.sleep(max(0.0, self._first_at + REPEAT_GRACE_S - time.monotonic()))
         for signum, handler in self._previous.items():
             signal.signal(signum, handler)
         self._previous.clear()
