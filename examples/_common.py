@@ -99,11 +99,17 @@ def save_figure(fig: plt.Figure, path: Path) -> None:
 
 
 def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
-    """Write ``metrics`` as indented JSON (non-finite floats become null), atomically: a reader
-    (or a process killed mid-write) sees the old file or the new one, never a truncated one. A
-    ``--quick`` run's metrics carry ``quick_run`` = :data:`QUICK_NOTE`."""
+    """Write a script's output ``metrics`` with :func:`write_json`; a ``--quick`` run's carry
+    ``quick_run`` = :data:`QUICK_NOTE` first. (Data the scripts read back, a study's records or
+    caches, go through :func:`write_json` itself: they are not outputs.)"""
     if _QuickRun.active:
         metrics = {"quick_run": QUICK_NOTE, **metrics}
+    write_json(path, metrics)
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as indented JSON (non-finite floats become null), atomically: a reader
+    (or a process killed mid-write) sees the old file or the new one, never a truncated one."""
 
     def clean(value: Any) -> Any:
         if isinstance(value, dict):
@@ -118,7 +124,7 @@ def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(json.dumps(clean(metrics), indent=2) + "\n")
+    partial.write_text(json.dumps(clean(data), indent=2) + "\n")
     os.replace(partial, path)
 
 

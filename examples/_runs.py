@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import FigureScriptParser, write_metrics
+from _common import FigureScriptParser, write_json
 
 from optionrl.train.checkpoint import load_checkpoint
 from optionrl.train.loggers import read_csv_scalar
@@ -171,7 +171,7 @@ class RunRecords:
     def save(self, method: str, seed: int, record: dict[str, Any]) -> dict[str, Any]:
         """Write ``record`` and return it as read back (what a later report will see)."""
         path = self.path(method, seed)
-        write_metrics(path, record)
+        write_json(path, record)
         return json.loads(path.read_text())
 
     def load(self) -> dict[str, dict[int, dict[str, Any]]]:

@@ -61,7 +61,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
-from _common import save_figure, source_revision, write_metrics
+from _common import save_figure, source_revision, write_json, write_metrics
 from _runs import (
     RECORDS,
     RunRecords,
@@ -340,7 +340,7 @@ def cached_evaluation(run_dir: Path, steps: int, rhythm_steps: int) -> dict[str,
         if cached.get("checkpoint_frames") == frames and cached.get("eval_steps") == steps:
             return cached
     result = evaluate_run(checkpoint, steps, rhythm_steps) | {"eval_steps": steps}
-    write_metrics(cache, result)
+    write_json(cache, result)
     return json.loads(cache.read_text())
 
 

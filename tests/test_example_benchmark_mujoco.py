@@ -285,6 +285,7 @@ def test_quick_run_end_to_end(tmp_path):
     subprocess.run([*command, "--root", str(tmp_path)], cwd=REPO, check=True, capture_output=True)
     print(f"quick run: {time.perf_counter() - start:.0f} s")
     metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert "not a measurement" in metrics.pop("quick_run")  # (examples/_common.py)
     assert list(metrics) == ["Hopper-v5", "HopperBackward-v5"]
     for task, frames in (("Hopper-v5", 4096), ("HopperBackward-v5", 2048)):
         assert list(metrics[task]) == ["ppo", "ppoc"]
